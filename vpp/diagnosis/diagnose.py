@@ -206,7 +206,9 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
             if name in PRUNE and hints[name]["strength"] <= 0:
                 continue  # cheap evidence rules it out (see PRUNE)
             say(f"screening {name}")
-            results[name] = screen(sim, FIT_SPECS[name], nominal)
+            res = screen(sim, FIT_SPECS[name], nominal)
+            if res is not None:
+                results[name] = res
         order = sorted(results, key=lambda k: -results[k].score)
         chosen = [k for k in order[:REFINE_TOP] if results[k].score > 0.5 * threshold]
         chosen += [k for k in order if k not in chosen and hints.get(k, {}).get("strength", 0) >= REFINE_HINT]

@@ -30,6 +30,11 @@ Such draws are not in a term's parameter table, yet they decide much of what the
 given part. A spec with ``draws`` > 1 therefore searches a discrete ``draw`` parameter as well:
 the scene's random draws of ``draws`` different seeds, the one that fits the training recordings
 best kept (a crude random search over the layout; refinement keeps it fixed).
+
+The robot's pose error is the one term whose parameters differ from scan to scan: each
+recording's simulation starts from the pose its own registration found (the nuisance every
+comparison already estimates, :func:`pose_from_registration`), and the single fitted and
+cross-validated parameter is a gain on that error (0: the nominal pose, 1: as registered).
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from typing import Callable
 import numpy as np
 
 from vpp.diagnosis.compare import Comparator, Observation, discrepancy
+from vpp.diagnosis.fixtures import layout_candidates
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.terms import make_term
@@ -86,6 +92,12 @@ class FitSpec:
     fixed: dict = field(default_factory=dict)
     register: bool = False
     why: str = ""
+    #: (entry, values, T_correction (4, 4) part frame, config) → the entry for one recording, for
+    #: terms whose parameters differ per scan and are estimated from the recording itself.
+    per_recording: Callable | None = None
+    #: (simulator, spec) → the screening points, chosen from the recordings (replaces the grid;
+    #: [] when the recordings show nothing for the term to explain).
+    candidates: Callable | None = None
 
     def entry(self, values) -> dict:
         """The term's ``{"type": ..., params}`` for fitted values (in the spec's units)."""
@@ -141,12 +153,13 @@ FIT_SPECS: dict[str, FitSpec] = {s.term: s for s in (
             {"k2_camera": 0.0, "p1_camera": 0.0, "p2_camera": 0.0, "k2_projector": 0.0},
             register=True, why="the radial k1 of the cameras and of the projector dominate"),
     FitSpec("pose_error",
-            (FitParam("translation_mm", ("translation_mm",), 0.05, 3.0, log=True),
-             FitParam("rotation_deg", ("rotation_deg",), 0.0, 0.5)),
-            ((0.3, 0.03), (0.8, 0.08), (1.8, 0.15)),
-            {"dx_mm": 0.0, "dy_mm": 0.0, "dz_mm": 0.0, "rx_deg": 0.0, "ry_deg": 0.0, "rz_deg": 0.0},
+            (FitParam("gain", (), 0.0, 2.0),),
+            ((0.6,), (1.0,), (1.4,)),
+            {"translation_mm": 0.0, "rotation_deg": 0.0},
             register=True,
-            why="the size of the robot's error (its direction differs per scan)"),
+            why="the robot's error differs from scan to scan: each recording is simulated from the "
+                "pose its registration found, the error scaled by one fitted gain (1: as registered)",
+            per_recording=lambda entry, values, T, config: pose_from_registration(entry, values[0], T, config)),
     FitSpec("micro_geometry",
             (FitParam("mark_slope_deg", ("mark_slope_deg",), 0.2, 10.0, log=True),
              FitParam("roughness_spread", ("roughness_spread",), 0.0, 0.6),
@@ -158,17 +171,33 @@ FIT_SPECS: dict[str, FitSpec] = {s.term: s for s in (
     FitSpec("unmodelled_geometry",
             (FitParam("clamp_count", ("clamp_count",), 0.0, 4.0, integer=True),
              FitParam("clamp_height_mm", ("clamp_height_mm",), 5.0, 60.0),
-             FitParam("draw", (), 0.0, 2.0, integer=True)),
-            ((1.0, 20.0), (2.0, 20.0), (3.0, 20.0), (4.0, 20.0)),
+             FitParam("draw", (), 0.0, 31.0, integer=True)),
+            (),
             {"table": 1.0},
-            why="a table under the part and clamps around it, where they stand drawn at random "
-                "(3 draws searched)"),
+            why="a table under the part and clamps around it; where they stand is a random draw, "
+                "the layouts screened are those whose clamps best match the recorded points off "
+                "the part (vpp.diagnosis.fixtures)",
+            candidates=lambda sim, spec: layout_candidates(sim, spec)),
     FitSpec("material_mismatch",
             (FitParam("roughness_scale", ("roughness_scale",), 0.4, 2.5, log=True),
              FitParam("base_color_scale", ("base_color_scale",), 0.3, 2.0, log=True)),
             ((0.8, 1.0), (1.25, 1.0), (1.0, 0.7), (1.0, 1.4)),
             why="one factor on every face's roughness and one on its base colour"),
 )}
+
+
+def pose_from_registration(entry: dict, gain: float, T_correction: np.ndarray, config) -> dict:
+    """``entry`` with the pose error's fixed parts set to ``gain`` × the error that the registration
+    found: T_true = T_corr · T_nominal = T_nominal · ΔT, so ΔT = T_nominal⁻¹ · T_corr · T_nominal
+    (nominal scanner frame, :mod:`vpp.simulation.terms.pose_error`), clipped to the term's range."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.asarray(config.T_part_scanner, float)
+    delta = np.linalg.inv(T) @ np.asarray(T_correction, float) @ T
+    t = np.clip(gain * delta[:3, 3], -5.0, 5.0)
+    w = np.clip(gain * np.degrees(Rotation.from_matrix(delta[:3, :3]).as_rotvec()), -2.0, 2.0)
+    return {**entry, "dx_mm": float(t[0]), "dy_mm": float(t[1]), "dz_mm": float(t[2]),
+            "rx_deg": float(w[0]), "ry_deg": float(w[1]), "rz_deg": float(w[2])}
 
 
 class Simulator:
@@ -214,9 +243,17 @@ class Simulator:
     def total(self, entry: dict | None, indices, register: bool = False, draw: int = 0) -> float:
         return float(np.mean([self.discrepancy(entry, i, register, draw)["total"] for i in indices]))
 
+    def entry_for(self, spec: "FitSpec", values, i: int) -> dict:
+        """``spec``'s term entry at fitted ``values`` for recording ``i``."""
+        entry = spec.entry(values)
+        if spec.per_recording is not None:
+            reg = self.recorded[i].registration
+            entry = spec.per_recording(entry, values, np.eye(4) if reg is None else reg.T, self.configs[i])
+        return entry
+
     def of(self, spec: "FitSpec", values, i: int) -> dict:
         """The discrepancy of recording ``i`` with ``spec``'s term at fitted ``values``."""
-        return self.discrepancy(spec.entry(values), i, spec.register, spec.draw(values))
+        return self.discrepancy(self.entry_for(spec, values, i), i, spec.register, spec.draw(values))
 
 
 @dataclass
@@ -240,10 +277,13 @@ def folds_of(n: int) -> list[tuple[list[int], int]]:
     return [([j for j in range(n) if j != h], h) for h in range(n)]
 
 
-def screen(sim: Simulator, spec: FitSpec, nominal: list[float]) -> TermResult:
-    """Stage 1: the grid on every recording; per fold the best training point is scored."""
+def screen(sim: Simulator, spec: FitSpec, nominal: list[float]) -> TermResult | None:
+    """Stage 1: the grid on every recording; per fold the best training point is scored.
+    None when the spec's candidates say the recordings show nothing for the term."""
     n = len(sim.configs)
-    points = spec.points
+    points = spec.candidates(sim, spec) if spec.candidates is not None else spec.points
+    if not points:
+        return None
     table = np.array([nominal] + [[sim.of(spec, g, i)["total"] for i in range(n)] for g in points])
     folds = []
     for train, h in folds_of(n):

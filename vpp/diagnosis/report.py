@@ -57,8 +57,8 @@ def write_outputs(diag, part, scanner, recordings, sim, recs, noms, results, out
             res = results[diag.effect]
             spec = FIT_SPECS[diag.effect]
             fold = next(f for f in res.folds if f["held_out"] == i)
-            after = noms[i] if fold["off"] else sim.observe(spec.entry(fold["values"]), i, spec.register,
-                                                              draw=spec.draw(fold["values"]))
+            after = noms[i] if fold["off"] else sim.observe(sim.entry_for(spec, fold["values"], i), i,
+                                                              spec.register, draw=spec.draw(fold["values"]))
             name = f"mismatch_after_{i}.png"
             picture_from_scanner(part, scanner, recordings[i].config, mismatch_colours(recs[i], after),
                                  out / name, title=f"recording {i}: {diag.effect} fitted on the others",
