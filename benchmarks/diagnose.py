@@ -36,10 +36,10 @@ PARTS = ("stair", "pocket", "cylinder", "car")
 GOALS = {"top1_accuracy": 0.90, "false_alarm_rate": 0.10, "mismatch_removed": 0.5, "seconds_per_diagnosis": 300.0}
 
 
-def cases(quick: bool, effects, parts) -> list[tuple[str, str, int]]:
+def cases(quick: bool, effects, parts, per_effect: int = 3) -> list[tuple[str, str, int]]:
     """(part, effect or "none", case seed) of the run."""
     out = []
-    per_effect = 1 if quick else 3
+    per_effect = 1 if quick else per_effect
     k = 0
     for j, effect in enumerate(effects):
         for r in range(per_effect):
@@ -149,18 +149,37 @@ def main() -> None:
     ap.add_argument("--effects", default=",".join(EFFECTS))
     ap.add_argument("--parts", default=",".join(PARTS))
     ap.add_argument("--controls-only", action="store_true")
+    ap.add_argument("--per-effect", type=int, default=3, help="cases per effect in the full run (parts in turn)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the cases already in OUT.partial.jsonl (written after every case) and run the rest")
     ap.add_argument("--keep", default=None, help="write each diagnosis (json, html, pictures) under this folder")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/diagnose.json"))
     args = ap.parse_args()
     effects = [] if args.controls_only else [e for e in args.effects.split(",") if e]
     parts = [p for p in args.parts.split(",") if p]
     keep = Path(args.keep) if args.keep else None
-    plan = cases(args.quick, effects, parts)
+    plan = cases(args.quick, effects, parts, args.per_effect)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_suffix(".partial.jsonl")
+    done = {}
+    if args.resume and partial.exists():
+        for line in partial.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["part"], r["truth"], r["case_seed"])] = r
+    elif partial.exists():
+        partial.unlink()
     rows, cache = [], {}
     t0 = time.perf_counter()
     for k, (p, e, seed) in enumerate(plan):
+        if (p, e, seed) in done:
+            rows.append(done[(p, e, seed)])
+            continue
         r = run_case(p, e, seed, cache, keep)
+        r["case_seed"] = seed
         rows.append(r)
+        with partial.open("a") as f:
+            f.write(json.dumps(r, default=float) + "\n")
         print(f"[{k + 1}/{len(plan)}] {p} {e} -> {r['answer']} ({r['seconds']:.0f} s; {r['reason']})", flush=True)
     s = summarise(rows)
     print()
@@ -168,10 +187,8 @@ def main() -> None:
     result = {"benchmark": "diagnose", "mode": "quick" if args.quick else "full",
               "machine": {"platform": platform.platform(), "processor": platform.processor(),
                           "cpus": __import__("os").cpu_count()},
-              "settings": {"scale": 0.25, "recordings_per_case": 3, "edge_length_mm": 1.0, "diagnosis_seed": 0},
+              "settings": {"scale": 0.25, "recordings_per_case": 3, "per_effect": 1 if args.quick else args.per_effect, "edge_length_mm": 1.0, "diagnosis_seed": 0},
               "goals": GOALS, "summary": s, "cases": rows, "seconds_total": round(time.perf_counter() - t0, 1)}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2, default=float) + "\n")
     print(f"\nwrote {out}")
 

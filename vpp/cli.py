@@ -377,7 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scanner_arg(p)
     p.add_argument("--out", required=True, help="dataset folder (resumable: finished scans are kept)")
     p.add_argument("--poses", type=int, default=24, help="poses on the sphere cap per part (default 24)")
-    p.add_argument("--exposures", type=float, nargs="+", default=[150.0, 400.0, 1000.0], help="µs")
+    p.add_argument("--exposures", type=float, nargs="+", default=[250.0, 1000.0, 4000.0, 16000.0], help="µs")
     p.add_argument("--scale", type=float, default=0.5, help="camera resolution of the twin's scans")
     p.add_argument("--edge-length", type=float, default=1.0, help="meshing edge length, mm (default 1)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")

@@ -35,7 +35,9 @@ from vpp.simulation.config import ScanConfig, look_at
 from vpp.simulation.part import Part, load_part
 from vpp.simulation.scanner import Scanner
 
-EXPOSURES_US = (150.0, 400.0, 1000.0)
+#: Exposures of the protocol (µs): a factor 4 apart across the preset's range (glossy metal needs
+#: short ones facing the scanner and long ones at a tilt).
+EXPOSURES_US = (250.0, 1000.0, 4000.0, 16000.0)
 
 
 def acquisition_poses(part: Part, scanner: Scanner, n_poses: int, cap_deg: float = 60.0,

@@ -99,6 +99,10 @@ def body_collides(part: Part, T_part_scanner: np.ndarray, table_z: float | None 
     return False
 
 
+#: Default candidate exposures (µs), see :func:`generate_candidates`.
+EXPOSURES_US = (250.0, 1000.0, 4000.0, 16000.0)
+
+
 def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n_cap: int = 30,
                         cap_deg: float = 60.0, normals_per_face: int = 1, standoffs: tuple | None = None,
                         rolls_deg: tuple = (0.0, 90.0), exposures_us: tuple | None = None,
@@ -108,7 +112,9 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
     """Candidate scans for the ROI triangles ``roi_mask`` (see the module docstring).
 
     Defaults: cap standoffs at 35 % and 65 % of the measurement range, face-normal views at its
-    middle; exposures 100, 250 and 600 µs clipped to the scanner's range.
+    middle; exposures 250, 1000, 4000 and 16000 µs (a factor 4 apart, clipped to the scanner's
+    range): on glossy metal a near-specular view saturates beyond a few hundred µs while a view
+    tilted by 40–50° decodes only at several ms (measured on the twin, benchmarks/RESULTS.md).
     """
     vol = scanner.measurement_volume
     if standoffs is None:
@@ -117,7 +123,7 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
         normal_standoffs = (vol.middle,)
     if exposures_us is None:
         lo, hi = scanner.sensor.exposure_range_us
-        exposures_us = tuple(float(np.clip(e, lo, hi)) for e in (100.0, 250.0, 600.0))
+        exposures_us = tuple(sorted({float(np.clip(e, lo, hi)) for e in EXPOSURES_US}))
     idx = np.flatnonzero(roi_mask)
     if len(idx) == 0:
         return []
