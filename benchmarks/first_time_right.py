@@ -4,7 +4,8 @@
                                           [--models fov simulated learned] [--scale 0.25] [--quick]
 
 For each example part and its roi.json: a plan per coverage model (FOV-only, nominal simulation,
-learned when a model is available), then each plan executed under ``--draws`` seeded nuisance draws
+learned when a model is available; ``MODEL:K`` plans with redundancy K, every counted triangle
+covered by K poses), then each plan executed under ``--draws`` seeded nuisance draws
 of the reality twin (every physics term on, :mod:`vpp.simulation.twin`): every pose is scanned by
 the twin, the recordings are registered and labelled (ICP, ε_d = 0.3 mm), the coverage of each
 face is the union over the poses. First time right = every spec's faces reach their required
@@ -59,7 +60,8 @@ def met(part, covered, req) -> dict[int, bool]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--parts", nargs="+", default=["pocket", "stair", "cylinder", "car"])
-    ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned"])
+    ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned", "simulated:2", "learned:2"],
+                    help="coverage models, MODEL:K for redundancy K")
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
     ap.add_argument("--edge-length", type=float, default=1.0)
@@ -69,14 +71,14 @@ def main() -> None:
         args.parts, args.draws = ["pocket"], 4
     scanner = Scanner.preset()
     predictor = None
-    if "learned" in args.models:
+    if any(m.split(":")[0] == "learned" for m in args.models):
         try:
             from vpp.coverage.predict import load_predictor
 
             predictor = load_predictor()
         except Exception as exc:  # no shipped model yet
             print(f"learned: skipped ({exc})")
-            args.models = [m for m in args.models if m != "learned"]
+            args.models = [m for m in args.models if m.split(":")[0] != "learned"]
     results = {}
     print(f"{'part':10}{'model':11}{'FTR':>8}{'poses':>7}{'extra':>7}{'plan s':>8}")
     for name in args.parts:
@@ -86,16 +88,20 @@ def main() -> None:
         req = face_requirements(roi)
         robot = Robot()
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
-        for model in args.models:
+        for variant in args.models:
+            model, _, k = variant.partition(":")
             t0 = time.perf_counter()
-            p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0,
+            p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
                      predictor=predictor if model == "learned" else None)
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
-            ftr, extras = [], []
+            ftr, extras, achieved = [], [], {f: [] for f in req}
             for draw in range(args.draws):
                 covered = execute(part, scanner, poses, draw, args.scale)
                 ok = met(part, covered, req)
+                for f in req:
+                    m = part.face_ids == f
+                    achieved[f].append(float(part.areas[m & covered].sum() / part.areas[m].sum()))
                 ftr.append(all(ok.values()))
                 extra = 0
                 if not ftr[-1]:
@@ -110,9 +116,19 @@ def main() -> None:
                             break
                 extras.append(extra)
             r = {"ftr_rate": float(np.mean(ftr)), "poses": len(poses), "extra_poses_mean": float(np.mean(extras)),
-                 "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok}
-            results[f"{name}/{model}"] = r
-            print(f"{name:10}{model:11}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}")
+                 "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
+                 "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
+                 # per face: required, and the twin's achieved coverage over the draws (min, mean)
+                 "faces": {str(f): {"required": req[f], "min": min(v), "mean": float(np.mean(v)),
+                                    "met": float(np.mean([x >= req[f] - 1e-9 for x in v]))}
+                           for f, v in achieved.items()}}
+            results[f"{name}/{variant}"] = r
+            out = ROOT / "benchmarks" / "results"
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "first_time_right.partial.json").write_text(json.dumps(results, indent=2) + "\n")
+            short = sorted((v["met"], f) for f, v in r["faces"].items())[:2]
+            print(f"{name:10}{variant:11}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
+                  f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "first_time_right.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -60,3 +60,20 @@ def test_per_point_path_equals_the_image_path():
     # the decoded phase agrees with the ground truth where the triangle is decodable
     good = np.abs(np.angle(np.exp(1j * (light[:, 26] - light[:, 28])))) < 0.05
     assert good.mean() > 0.3
+
+
+def test_several_exposures_from_one_trace_equal_separate_features():
+    """features_exposures scales one trace's signals: the same DN as rendering each exposure
+    (rounding aside), and a clearly different image at another exposure."""
+    from vpp.coverage.features import features_exposures
+
+    part, scanner, cfg = _setup()
+    exps = [cfg.exposure_us, 3.0 * cfg.exposure_us, 0.25 * cfg.exposure_us]
+    many = features_exposures(part, scanner, cfg, exps, seed=5)
+    for e, f in zip(exps, many):
+        one = features(part, scanner, ScanConfig(cfg.T_part_scanner, e), seed=5)
+        assert np.array_equal(one.triangles, f.triangles)
+        d = np.abs(one.values[:, 21:47] - f.values[:, 21:47])
+        assert d.max() <= 1.0 and (d > 0).mean() < 1e-3, e
+        assert_close(f.values[:, :21], one.values[:, :21], atol=1e-12)
+    assert np.abs(many[1].values[:, 21:47] - many[0].values[:, 21:47]).mean() > 1.0

@@ -54,6 +54,20 @@ def test_fov_plan_covers_the_top_and_a_side(box):
     assert box.areas[cov & top].sum() >= 0.95 * box.areas[top].sum()
 
 
+def test_redundant_fov_plan_sees_every_counted_triangle_twice(box):
+    from vpp.coverage.visibility import visible
+    from vpp.simulation.config import ScanConfig
+
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": ["top"]}]}, box)
+    one = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)
+    two = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, redundancy=2)
+    assert two.ok and two.solver["redundancy"] == 2 and len(two.poses) > len(one.poses)
+    count = sum(visible(box, Scanner.preset(), ScanConfig(p.T_part_scanner, p.exposure_us)).astype(int)
+                for p in two.poses)
+    top = box.face_ids == 1
+    assert box.areas[(count >= 2) & top].sum() >= 0.95 * box.areas[top].sum()
+
+
 def test_bottom_face_is_reported_unreachable(box):
     roi = parse_roi({"specs": [{"name": "base", "type": "flatness", "faces": ["bottom"]}]}, box)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)

@@ -161,3 +161,37 @@ def test_100k_triangles_500_candidates_within_30_s(rng):
     assert r.feasible and r.unmet == [] and np.all(r.coverage[:20] >= 0.95 - 1e-9)
     assert r.bound <= len(r.chosen) <= r.greedy_size
     assert r.n_elements < 20_000            # the merge leaves the disks' arrangement cells
+
+
+def test_redundant_cover_matches_brute_force(rng):
+    """k = 2: every counted triangle seen by two chosen poses (or by all that can see it)."""
+    for trial in range(25):
+        A, areas, groups = random_instance(rng)
+        r = solve(A, areas, groups, time_limit=10, redundancy=2)
+        best = brute_force(A, areas, groups, redundancy=2)
+        assert len(r.chosen) == len(best), trial
+        assert r.feasible and r.status in ("optimal", "empty"), trial
+        cov = group_coverage(A, areas, groups, r.chosen, redundancy=2)
+        assert all(cov[g] >= q - 1e-9 for g, (_, q) in enumerate(groups) if g not in r.unmet), trial
+        g = greedy_cover(A, areas, groups, redundancy=2)
+        cov_g = group_coverage(A, areas, groups, g, redundancy=2)
+        assert all(cov_g[i] >= q - 1e-9 for i, (_, q) in enumerate(groups) if i not in r.unmet), trial
+        assert len(g) >= len(best)
+        # redundancy never needs fewer poses, and leaves what is reachable unchanged
+        assert len(best) >= len(brute_force(A, areas, groups)) and r.unmet == solve(A, areas, groups).unmet
+
+
+def test_redundancy_two_on_a_closed_form_instance():
+    # face of 4 triangles; poses 0 and 1 cover all of it, pose 2 half, pose 3 the other half
+    A = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 0, 0], [0, 0, 1, 1]], bool)
+    groups = [(np.arange(4), 1.0)]
+    assert len(solve(A, np.ones(4), groups).chosen) == 1
+    r = solve(A, np.ones(4), groups, redundancy=2)
+    assert len(r.chosen) == 2   # {0, 1}, or {0 or 1} with... no: {0, 2} leaves half once; only {0, 1}
+    assert sorted(r.chosen) == [0, 1]
+    assert group_coverage(A, np.ones(4), groups, r.chosen, redundancy=2)[0] == 1.0
+    assert group_coverage(A, np.ones(4), groups, [0, 2], redundancy=2)[0] == 0.5
+    # a triangle only one candidate sees needs only that one
+    A2 = np.array([[1, 1, 0], [1, 1, 1]], bool)
+    assert group_coverage(A2, np.ones(3), [(np.arange(3), 1.0)], [1], redundancy=2)[0] == pytest.approx(1 / 3)
+    assert group_coverage(A2, np.ones(3), [(np.arange(3), 1.0)], [0, 1], redundancy=2)[0] == 1.0

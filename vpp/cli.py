@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 
-from vpp.errors import VppError
+from vpp.errors import ConfigError, VppError
 
 
 class VppErrorArg(VppError):
@@ -193,7 +193,10 @@ def cmd_plan(args) -> int:
         predictor = load_predictor(args.model)
     inputs = {"part": file_hash(args.part), "roi": file_hash(args.roi), "scanner": file_hash(args.scanner),
               "model": file_hash(args.model) if args.coverage == "learned" else None}
+    if args.redundancy < 1:
+        raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
+                  redundancy=args.redundancy,
                   robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
@@ -363,6 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
     p.add_argument("--max-poses", type=int, default=None, help="at most this many poses")
     p.add_argument("--refine", action="store_true", help="nlopt refinement of the chosen poses (slower)")
+    p.add_argument("--redundancy", type=int, default=1, metavar="K",
+                   help="each counted ROI triangle must be covered by K chosen poses (or by every "
+                        "candidate that covers it): a margin against what the model misses (default 1)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--scale", type=float, default=0.15, help="camera resolution of the simulated model (default 0.15)")
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")

@@ -95,11 +95,24 @@ def feature_pixels(part: Part, scanner: Scanner, config: ScanConfig, tri: np.nda
 def light_features(part: Part, scanner: Scanner, config: ScanConfig, tri: np.ndarray, seed: int = 0,
                    noise: bool = True) -> np.ndarray:
     """(N, 33) F_light of triangles ``tri`` by the per-point path (see the module docstring)."""
+    return light_features_exposures(part, scanner, config, tri, [config.exposure_us], seed, noise)[0]
+
+
+def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, tri: np.ndarray, exposures_us,
+                             seed: int = 0, noise: bool = True) -> list[np.ndarray]:
+    """F_light of ``tri`` at each of ``exposures_us``, tracing the pose once.
+
+    Light transport is linear in the exposure time, so the signals traced at the configured
+    exposure are scaled to each exposure before the sensor (noise keyed as always): the result
+    equals :func:`light_features` at that exposure up to float rounding."""
     spec = fringe_spec(scanner)
     sensor = scanner.sensor
     scenes = {"pbr": Scene.build(part, scanner, config, seed=seed),
               "hr": Scene.build(part, scanner, config, seed=seed, hr=True)}
-    intens, phases, flats = [], [], {}
+    factors = [float(e) / float(config.exposure_us) for e in exposures_us]
+    intens = [[] for _ in factors]
+    phases = [[] for _ in factors]
+    flats = [{} for _ in factors]
     for ci, camera in enumerate(DEVICES):
         uv, pix = feature_pixels(part, scanner, config, tri, camera)
         uniq, inverse = np.unique(pix, return_inverse=True)
@@ -107,18 +120,23 @@ def light_features(part: Part, scanner: Scanner, config: ScanConfig, tri: np.nda
         first[inverse] = np.arange(len(pix))
         for kind, scene in scenes.items():
             signal, _ = camera_signal(scene, camera, uv[first], uniq)
-            images = expose(signal, sensor, uniq, seed + (1000 if kind == "hr" else 0), ci, noise)
-            if kind == "pbr":
-                intens.append(images[:-1, inverse].T)
-                dec = decode(images, spec, 0.0, sensor.max_dn + 1)
-                phases.append(dec.phi123[inverse])
-            flats[(kind, camera)] = images[-1, inverse]
+            for k, factor in enumerate(factors):
+                sig = signal if factor == 1.0 else signal * factor
+                images = expose(sig, sensor, uniq, seed + (1000 if kind == "hr" else 0), ci, noise)
+                if kind == "pbr":
+                    intens[k].append(images[:-1, inverse].T)
+                    dec = decode(images, spec, 0.0, sensor.max_dn + 1)
+                    phases[k].append(dec.phi123[inverse])
+                flats[k][(kind, camera)] = images[-1, inverse]
     u_true, _ = scanner.projector.project(config.to_scanner(part.barycentres[tri]))
     axis = 0 if scanner.projector.pattern_axis == "x" else 1
     phi_true = 2 * np.pi * u_true[:, axis] / spec.columns
-    cols = intens + [phases[0][:, None], phases[1][:, None], phi_true[:, None]]
-    cols += [flats[(k, c)][:, None] for k in ("pbr", "hr") for c in DEVICES]
-    return np.concatenate(cols, axis=1)
+    out = []
+    for k in range(len(factors)):
+        cols = intens[k] + [phases[k][0][:, None], phases[k][1][:, None], phi_true[:, None]]
+        cols += [flats[k][(kk, c)][:, None] for kk in ("pbr", "hr") for c in DEVICES]
+        out.append(np.concatenate(cols, axis=1))
+    return out
 
 
 def features(part: Part, scanner: Scanner, config: ScanConfig, seed: int = 0,
@@ -129,3 +147,14 @@ def features(part: Part, scanner: Scanner, config: ScanConfig, seed: int = 0,
     values = np.concatenate([point_features(part, tri), scan_features(part, scanner, config, tri),
                              light_features(part, scanner, config, tri, seed)], axis=1)
     return Features(tri, values)
+
+
+def features_exposures(part: Part, scanner: Scanner, config: ScanConfig, exposures_us, seed: int = 0,
+                       mask: np.ndarray | None = None) -> list[Features]:
+    """:func:`features` of one pose at each of ``exposures_us`` from one trace (the theoretically
+    visible set does not depend on the exposure)."""
+    vis = visible(part, scanner, config) if mask is None else mask
+    tri = np.flatnonzero(vis)
+    geo = np.concatenate([point_features(part, tri), scan_features(part, scanner, config, tri)], axis=1)
+    lights = light_features_exposures(part, scanner, config, tri, exposures_us, seed)
+    return [Features(tri, np.concatenate([geo, light], axis=1)) for light in lights]

@@ -41,27 +41,36 @@ def _load(path):
 
 def predict(part, scanner, config, checkpoint, seed: int = 0):
     """(visible (T,) bool, probability (T,) float, covered (T,) bool)."""
+    return predict_exposures(part, scanner, config, [config.exposure_us], checkpoint, seed)[0]
+
+
+def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int = 0):
+    """:func:`predict` of one pose at each of ``exposures_us``; the pose is traced once
+    (:func:`vpp.coverage.features.features_exposures`) and the voxel grid built once."""
     import torch
 
-    from vpp.coverage.features import features
+    from vpp.coverage.features import features_exposures
     from vpp.coverage.sparse import SparseTensor
     from vpp.coverage.train import GROUPS
     from vpp.coverage.voxels import voxelize
 
-    f = features(part, scanner, config, seed=seed)
-    visible = np.zeros(part.n_triangles, bool)
-    visible[f.triangles] = True
-    prob = np.zeros(part.n_triangles)
-    if len(f.triangles):
-        vs = checkpoint.meta.get("voxel_size", 0.28)
-        group = checkpoint.meta.get("group", 5)
-        v = voxelize(f.values[:, :3], f.values, None, vs)
-        x = SparseTensor.from_batch([v.coords], [checkpoint.normalizer.transform(v.features)[:, GROUPS[group]]])
-        checkpoint.model.eval()
-        with torch.no_grad():
-            p = torch.softmax(checkpoint.model(x), dim=1)[:, 1].numpy()
-        prob[f.triangles] = p[v.tri_to_voxel]
-    return visible, prob, prob >= 0.5
+    fs = features_exposures(part, scanner, config, exposures_us, seed=seed)
+    out = []
+    for f in fs:
+        visible = np.zeros(part.n_triangles, bool)
+        visible[f.triangles] = True
+        prob = np.zeros(part.n_triangles)
+        if len(f.triangles):
+            vs = checkpoint.meta.get("voxel_size", 0.28)
+            group = checkpoint.meta.get("group", 5)
+            v = voxelize(f.values[:, :3], f.values, None, vs)
+            x = SparseTensor.from_batch([v.coords], [checkpoint.normalizer.transform(v.features)[:, GROUPS[group]]])
+            checkpoint.model.eval()
+            with torch.no_grad():
+                p = torch.softmax(checkpoint.model(x), dim=1)[:, 1].numpy()
+            prob[f.triangles] = p[v.tri_to_voxel]
+        out.append((visible, prob, prob >= 0.5))
+    return out
 
 
 def load_predictor(path=None, seed: int = 0):
@@ -70,6 +79,12 @@ def load_predictor(path=None, seed: int = 0):
 
     def predictor(part, scanner, config):
         return predict(part, scanner, config, ck, seed)[2]
+
+    def exposures(part, scanner, config, exposures_us):
+        """The covered masks of one pose at several exposures, traced once."""
+        return [r[2] for r in predict_exposures(part, scanner, config, exposures_us, ck, seed)]
+
+    predictor.exposures = exposures
 
     predictor.checkpoint = ck
     return predictor

@@ -7,7 +7,8 @@ Three coverage models (``--coverage``):
   camera resolution; a triangle is covered when a decoded point lies within ε_d of it. Each
   geometric view is traced once and all its exposures come from the same signals.
 - ``learned``: a coverage predictor (3DSCP-Net) given as ``predictor(part, scanner, config) -> (T,)
-  bool``.
+  bool``; when it also has ``predictor.exposures(part, scanner, config, exposures_us)`` (the
+  shipped one has) each view is traced once for all its exposures, as for ``simulated``.
 
 The matrix is boolean, candidates × ROI triangles (columns in the order of ``np.flatnonzero(roi)``).
 """
@@ -60,6 +61,11 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
             else:
                 scans = vs.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
                 covs = [covered_triangles(part, cfg.to_part(s.points)) & vis for s in scans]
+        elif not (vis & roi_mask).any():
+            covs = [np.zeros(part.n_triangles, bool)] * len(members)
+        elif hasattr(predictor, "exposures"):  # one trace for all exposures of the view
+            covs = [np.asarray(c, bool) & vis for c in
+                    predictor.exposures(part, scanner, cfg, [candidates[i].exposure_us for i in members])]
         else:
             covs = [np.asarray(predictor(part, scanner, candidates[i].config()), bool) & vis for i in members]
         for i, cov in zip(members, covs):

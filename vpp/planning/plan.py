@@ -96,7 +96,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          max_poses: int | None = None, seed: int = 0, robot=None, refine: bool = False,
          time_limit_s: float = 60.0, scale: float = 0.2, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
-         inputs: dict | None = None) -> Plan:
+         inputs: dict | None = None, redundancy: int = 1) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
     from vpp.planning.setcover import group_coverage, solve
 
@@ -127,7 +127,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     positions = np.array([c.T_part_scanner[:3, 3] for c in cands]) if cands else np.empty((0, 3))
     cost = np.array([1e-3 * np.log(c.exposure_us) for c in cands]) if cands else None
     if A is not None and A.shape[0]:
-        res = solve(A, part.areas[roi_idx], groups, cost=cost, positions=positions, time_limit=time_limit_s)
+        res = solve(A, part.areas[roi_idx], groups, cost=cost, positions=positions, time_limit=time_limit_s,
+                    redundancy=redundancy)
         chosen = list(res.chosen)
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
@@ -135,14 +136,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             keep: list[int] = []
             for _ in range(max_poses):
                 best = max((j for j in chosen if j not in keep), key=lambda j: (
-                    (group_coverage(A, part.areas[roi_idx], groups, keep + [j])
+                    (group_coverage(A, part.areas[roi_idx], groups, keep + [j], redundancy)
                      >= np.array([r for _, r in groups]) - 1e-9).sum(),
-                    group_coverage(A, part.areas[roi_idx], groups, keep + [j]).sum()))
+                    group_coverage(A, part.areas[roi_idx], groups, keep + [j], redundancy).sum()))
                 keep.append(best)
             say(f"the optimum needs {len(chosen)} poses; keeping {max_poses} (--max-poses)")
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
-                  "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands)}
+                  "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
+                  "redundancy": int(redundancy)}
         unmet_groups = set(res.unmet)
         best = group_coverage(A, part.areas[roi_idx], groups, range(A.shape[0]))
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}

@@ -39,6 +39,14 @@ poses removed) gives an upper bound that is added as the cut Σ x_j ≤ greedy s
 ``scipy.optimize.milp`` (HiGHS branch and cut) runs under a time limit. The better of its
 incumbent and the greedy solution is returned, with HiGHS's dual bound and gap.
 
+**Redundancy.** With ``redundancy`` k > 1 a triangle counts as covered only when k chosen poses
+cover it (or, where fewer than k candidates can, all of those): the link becomes
+k_e · y_e ≤ Σ_{j covers e} x_j with k_e = min(k, number of candidates covering e), and the y_e
+with k_e > 1 are binary (a continuous one would credit a partial count). A plan with
+k = 2 survives the loss of any one pose's view of a triangle (a specular highlight that the model
+missed, a pose error, a noisy scan), at the price of more poses; what each face can reach is the
+same as with k = 1, so no requirement becomes infeasible by asking for redundancy.
+
 **Infeasible requirements.** Before solving, each group is checked against the union of *all*
 candidates; a group that even all candidates together cannot satisfy is listed in ``unmet`` and
 left out of the optimisation (its faces still count wherever other groups use them), so the rest
@@ -127,8 +135,9 @@ def _check(A, areas, groups, cost=None):
     return A, areas, out, cost
 
 
-def group_coverage(A, areas, groups, chosen) -> np.ndarray:
-    """(n_groups,) fraction of each group's face area covered by the union of ``chosen`` poses.
+def group_coverage(A, areas, groups, chosen, redundancy: int = 1) -> np.ndarray:
+    """(n_groups,) fraction of each group's face area covered by the union of ``chosen`` poses
+    (with ``redundancy`` k: by k of them, or by all candidates that cover the triangle).
 
     A face of zero area counts as fully covered.
     """
@@ -136,7 +145,9 @@ def group_coverage(A, areas, groups, chosen) -> np.ndarray:
     chosen = np.asarray(list(chosen), np.int64)
     covered = np.zeros(A.shape[1], bool)
     if chosen.size:
-        covered = np.asarray(A.tocsr()[chosen].sum(axis=0)).ravel() > 0
+        count = np.asarray(A.tocsr()[chosen].sum(axis=0)).ravel()
+        need = np.minimum(int(redundancy), np.diff(A.indptr))
+        covered = (count >= need) & (count > 0)
     out = np.ones(len(groups))
     for g, (idx, _) in enumerate(groups):
         total = areas[idx].sum()
@@ -157,6 +168,7 @@ class _Model:
     required: np.ndarray      # (n_groups,) mm², the requirement less REQ_TOL slack
     unmet: list[int]
     active: np.ndarray        # (n_groups,) bool: in the optimisation
+    need: np.ndarray          # (n_elements,) int ≥ 1: chosen poses an element needs (redundancy)
 
 
 def _signatures(A_sel: sp.csc_matrix, chunk: int = 16384) -> np.ndarray:
@@ -172,7 +184,7 @@ def _signatures(A_sel: sp.csc_matrix, chunk: int = 16384) -> np.ndarray:
     return inverse.ravel()
 
 
-def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True) -> _Model:
+def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True, redundancy: int = 1) -> _Model:
     tri = np.unique(np.concatenate([g[0] for g in groups])) if groups else np.zeros(0, np.int64)
     A_sel = A[:, tri]
     nnz = np.diff(A_sel.indptr)
@@ -206,7 +218,9 @@ def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True) -> 
     reachable = np.asarray(W.sum(axis=1)).ravel()
     unmet = [g for g in range(len(groups)) if reachable[g] < req[g]]
     active = (req > 0) & (reachable >= req)
-    return _Model(sp.csc_matrix(B, dtype=bool), W, face_area, req, unmet, active)
+    B = sp.csc_matrix(B, dtype=bool)
+    need = np.minimum(max(1, int(redundancy)), np.diff(B.indptr)).astype(np.int64)
+    return _Model(B, W, face_area, req, unmet, active, need)
 
 
 # --- greedy -----------------------------------------------------------------------------------
@@ -216,11 +230,15 @@ def _feasible(model: _Model, covered: np.ndarray) -> bool:
     return bool(np.all(got[model.active] >= model.required[model.active]))
 
 
-def _covered_by(model: _Model, chosen) -> np.ndarray:
+def _count(model: _Model, chosen) -> np.ndarray:
     chosen = list(chosen)
     if not chosen:
-        return np.zeros(model.B.shape[1], bool)
-    return np.asarray(model.B.tocsr()[chosen].sum(axis=0)).ravel() > 0
+        return np.zeros(model.B.shape[1], np.int64)
+    return np.asarray(model.B.tocsr()[chosen].sum(axis=0)).ravel().astype(np.int64)
+
+
+def _covered_by(model: _Model, chosen) -> np.ndarray:
+    return _count(model, chosen) >= model.need
 
 
 def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
@@ -228,21 +246,25 @@ def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
 
     Each step takes the candidate with the largest Σ_g min(gain_g, deficit_g) / required_g
     (gain capped at what the group still needs, and normalised so that a small face counts as
-    much as a large one); ties go to the lower cost, then the lower index.
+    much as a large one); ties go to the lower cost, then the lower index. With redundancy an
+    element's gain is its area / k_e for each pose it still lacks (progress towards k_e).
     """
     B = model.B.tocsr().astype(float)
     act = np.flatnonzero(model.active)
     W = model.W[act].T.tocsc()                              # (n_e, n_active)
     need = model.required[act]
-    covered = np.zeros(B.shape[1], bool)
+    count = np.zeros(B.shape[1], np.int64)
+    k_e = model.need.astype(float)
     chosen: list[int] = []
     tie = np.zeros(B.shape[0]) if cost is None else cost / (cost.max() + 1.0) * 1e-9
     while True:
-        deficit = need - W.T @ covered.astype(float)
+        # what each group still lacks in area covered k_e times (> 0 until it is met) caps the
+        # gain, which counts progress 1 / k_e per pose towards an element's k_e
+        deficit = need - W.T @ (count >= model.need).astype(float)
         if np.all(deficit <= 0):
             break
-        open_ = np.flatnonzero(~covered)
-        gain = B[:, open_] @ W[open_]                       # (n_c, n_active) mm²
+        open_ = np.flatnonzero(count < model.need)
+        gain = B[:, open_] @ sp.diags(1.0 / k_e[open_]) @ W[open_]      # (n_c, n_active) mm²
         gain = np.asarray(gain.todense()) if sp.issparse(gain) else gain
         score = (np.minimum(gain, np.maximum(deficit, 0)) / np.maximum(need, 1e-300)).sum(axis=1)
         score[chosen] = -1.0
@@ -250,7 +272,7 @@ def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
         if score[j] <= 0:                                   # cannot happen for active groups
             break
         chosen.append(j)
-        covered |= np.asarray(B[j].todense()).ravel() > 0
+        count += (np.asarray(B[j].todense()).ravel() > 0)
     # reverse deletion: drop poses that the others make redundant (costliest first)
     order = sorted(chosen, key=lambda j: (-(0 if cost is None else cost[j]), -chosen.index(j)))
     for j in order:
@@ -260,10 +282,10 @@ def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
     return chosen
 
 
-def greedy_cover(A, areas, groups, cost=None) -> list[int]:
+def greedy_cover(A, areas, groups, cost=None, redundancy: int = 1) -> list[int]:
     """Greedy candidate indices meeting every satisfiable group (see :func:`solve`)."""
     A, areas, groups, cost = _check(A, areas, groups, cost)
-    return sorted(_greedy(_reduce(A, areas, groups), cost))
+    return sorted(_greedy(_reduce(A, areas, groups, redundancy=redundancy), cost))
 
 
 # --- ordering ---------------------------------------------------------------------------------
@@ -309,7 +331,7 @@ def scan_order(chosen, positions: np.ndarray) -> list[int]:
 # --- exact ------------------------------------------------------------------------------------
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
-          merge: bool = True, mip_rel_gap: float = 1e-4) -> CoverResult:
+          merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -322,10 +344,11 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         time_limit: seconds for HiGHS.
         merge: merge triangles by coverage signature (turn off only to check the reduction).
         mip_rel_gap: HiGHS's relative gap at which it stops.
+        redundancy: poses that must cover each counted triangle (see the module docstring).
     """
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
-    model = _reduce(A, areas, groups, merge)
+    model = _reduce(A, areas, groups, merge, redundancy)
     n_c = A.shape[0]
     w = np.zeros(n_c) if cost is None or cost.max() == 0 else cost / cost.max() * TIE_BREAK_TOTAL / n_c
     c_x = 1.0 + w
@@ -336,7 +359,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         gap = 0.0 if status in ("optimal", "empty") or obj == 0 else max(0.0, (obj - bound) / obj)
         if positions is not None:
             chosen = scan_order(chosen, positions)
-        cov = group_coverage(A, areas, groups, chosen)
+        cov = group_coverage(A, areas, groups, chosen, redundancy)
         feasible = _feasible(model, _covered_by(model, chosen))
         return CoverResult(chosen, status, obj, float(bound), gap, time.perf_counter() - t0,
                            greedy_len, feasible, model.unmet, cov, model.B.shape[1])
@@ -357,14 +380,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
     Bt = Bt[:, cand]
     n_x, n_y = len(cand), len(used)
-    link = sp.hstack([-Bt, sp.identity(n_y, format="csr")], format="csr")     # y − Σx ≤ 0
+    link = sp.hstack([-Bt, sp.diags(model.need[used].astype(float), format="csr")], format="csr")  # k_e y − Σx ≤ 0
     need = sp.hstack([sp.csr_matrix((len(act), n_x)), W], format="csr")     # W y ≥ req
     count = sp.hstack([sp.csr_matrix(np.ones((1, n_x))), sp.csr_matrix((1, n_y))], format="csr")
     constraints = [LinearConstraint(link, -np.inf, 0.0),
                    LinearConstraint(need, model.required[act], np.inf),
                    LinearConstraint(count, 0.0, greedy_len)]            # greedy's upper bound
     c = np.concatenate([c_x[cand], np.zeros(n_y)])
-    integrality = np.concatenate([np.ones(n_x), np.zeros(n_y)])
+    # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
+    # y_e = count / k_e would credit a partly covered element, so those y are binary
+    integrality = np.concatenate([np.ones(n_x), (model.need[used] > 1).astype(float)])
     remaining = max(0.1, time_limit - (time.perf_counter() - t0))
     res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0),
                options={"time_limit": remaining, "disp": False, "mip_rel_gap": mip_rel_gap})
@@ -380,7 +405,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
 
 # --- reference --------------------------------------------------------------------------------
 
-def brute_force(A, areas, groups) -> list[int] | None:
+def brute_force(A, areas, groups, redundancy: int = 1) -> list[int] | None:
     """A smallest candidate set meeting every satisfiable group, by enumeration (tests only).
 
     Groups that the union of all candidates cannot satisfy are ignored, as in :func:`solve`.
@@ -388,6 +413,7 @@ def brute_force(A, areas, groups) -> list[int] | None:
     """
     A, areas, groups, _ = _check(A, areas, groups)
     D = A.toarray()
+    k_e = np.minimum(int(redundancy), D.sum(axis=0))
     need = []
     for idx, req in groups:
         total = areas[idx].sum()
@@ -396,7 +422,8 @@ def brute_force(A, areas, groups) -> list[int] | None:
             need.append((idx, required))
     for k in range(D.shape[0] + 1):
         for combo in itertools.combinations(range(D.shape[0]), k):
-            covered = D[list(combo)].any(axis=0) if combo else np.zeros(D.shape[1], bool)
+            count = D[list(combo)].sum(axis=0) if combo else np.zeros(D.shape[1], int)
+            covered = (count >= k_e) & (count > 0)
             if all(areas[idx][covered[idx]].sum() >= r for idx, r in need):
                 return list(combo)
     return None
