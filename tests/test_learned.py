@@ -63,3 +63,36 @@ def test_train_evaluate_predict(tiny, tmp_path):
     vis, cov = np.load(pred / "visible.npy"), np.load(pred / "covered.npy")
     prob = np.load(pred / "probability.npy")
     assert not (cov & ~vis).any() and ((prob >= 0.5) == cov).all()
+
+
+def test_unet_baseline_trains_through_the_same_loop(tiny, tmp_path):
+    from vpp.coverage.net import load_checkpoint
+    from vpp.coverage.train import train
+
+    out, files = tiny
+    hist = train(files, tmp_path / "u.pt", model_type="unet_coords", m=4, depth=3, voxel_size=1.5,
+                 epochs=2, lr=1e-3, batch=2, seed=0)
+    assert len(hist["history"]) == 2 and np.isfinite(hist["history"][-1]["loss"])
+    assert load_checkpoint(tmp_path / "u.pt").model.config["type"] == "unet_coords"
+
+
+def test_coverage_benchmark_runs_end_to_end(tiny, tmp_path):
+    """benchmarks/coverage.py on the tiny dataset (as train and as unseen part): every table."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out, _ = tiny
+    res = tmp_path / "cov.json"
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "benchmarks/coverage.py"), "--train", str(out), "--test", str(out),
+                        "--epochs", "1", "--m", "4", "--depth", "3", "--voxel-size", "1.5",
+                        "--sensitivity-configs", "1", "--models-dir", str(tmp_path / "models"), "--out", str(res)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    d = json.loads(res.read_text())
+    t = d["tables"]["all unseen parts (Table 3)"]
+    assert {"FOV-only", "HPR", "nominal simulation", "3DSCP-Net", "U-Net (coordinates)",
+            "gradient boosting (54 features)"} <= set(t)
+    assert sum(k.startswith("3DSCP-Net group") for k in t) == 4
+    assert t["FOV-only"]["recall"] == 1.0 and set(d["sensitivity"]) == {"0.1 mm", "0.5 mm", "1.0 mm"}

@@ -134,7 +134,9 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         f"{sum(len(s.coords) for s in tr)} training voxels")
     normalizer = Normalizer.fit([s.feats for s in tr])
     in_ch = GROUPS[group].stop - GROUPS[group].start
-    config = {"type": model_type, "in_channels": in_ch, "m": m, "depth": depth}
+    config = {"type": model_type, "m": m, "depth": depth}
+    if model_type != "unet_coords":  # the U-Net baseline reads the voxel coordinates only
+        config["in_channels"] = in_ch
     model = build_model(config)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     # Cross-entropy weighted by inverse class frequency: on glossy parts most visible triangles
