@@ -195,3 +195,17 @@ def test_redundancy_two_on_a_closed_form_instance():
     A2 = np.array([[1, 1, 0], [1, 1, 1]], bool)
     assert group_coverage(A2, np.ones(3), [(np.arange(3), 1.0)], [1], redundancy=2)[0] == pytest.approx(1 / 3)
     assert group_coverage(A2, np.ones(3), [(np.arange(3), 1.0)], [0, 1], redundancy=2)[0] == 1.0
+
+
+def test_repeated_rows_do_not_change_the_optimum(rng):
+    """Each pose repeated at several exposures with the same coverage (FOV-only): same optimum as
+    without the repeats, and with redundancy 2 the repeats may stand in for a second pose."""
+    for trial in range(10):
+        A, areas, groups = random_instance(rng, n_c=5)
+        rep = np.repeat(A, 3, axis=0)
+        cost = np.tile([1.0, 2.0, 3.0], 5)
+        r = solve(rep, areas, groups, cost=cost)
+        assert len(r.chosen) == len(brute_force(A, areas, groups)), trial
+        assert all(j % 3 == 0 for j in r.chosen), trial      # the cheapest of each repeat
+        r2 = solve(rep, areas, groups, cost=cost, redundancy=2)
+        assert len(r2.chosen) == len(brute_force(rep, areas, groups, redundancy=2)), trial

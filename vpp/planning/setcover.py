@@ -35,8 +35,11 @@ drop out (their y is 0). What is left are the cells of the arrangement of the ca
 patches: 100k triangles under 500 random disk-shaped patches leave about 12.7k elements.
 
 **Solving.** A greedy solution (largest capped, requirement-normalised gain first, then redundant
-poses removed) gives an upper bound that is added as the cut Σ x_j ≤ greedy size; then
-``scipy.optimize.milp`` (HiGHS branch and cut) runs under a time limit. The better of its
+poses removed) gives an upper bound; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
+the pose count alone (an integral objective, which HiGHS uses to prune) under a time limit, and
+the tie-break cost is applied afterwards by swapping chosen poses for cheaper ones that keep
+every requirement met. Candidates whose coverage rows repeat another's are dropped from the ILP
+(all but the cheapest, or the k cheapest under redundancy k). The better of its
 incumbent and the greedy solution is returned, with HiGHS's dual bound and gap.
 
 **Redundancy.** With ``redundancy`` k > 1 a triangle counts as covered only when k chosen poses
@@ -330,6 +333,19 @@ def scan_order(chosen, positions: np.ndarray) -> list[int]:
 
 # --- exact ------------------------------------------------------------------------------------
 
+def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: int) -> np.ndarray:
+    """``cand`` less candidates whose coverage rows repeat another's: of each set of identical rows
+    the ``copies`` cheapest are kept (one is enough for a plain cover, k for redundancy k), which
+    leaves the optimum unchanged. FOV-only coverage ignores the exposure, so a pose's exposures
+    are such repeats, and dropping them shrinks the ILP by the number of exposures."""
+    groups: dict[bytes, list[int]] = {}
+    for j in cand:
+        row = B.indices[B.indptr[j]:B.indptr[j + 1]]
+        groups.setdefault(np.sort(row).tobytes(), []).append(int(j))
+    keep = [j for same in groups.values() for j in sorted(same, key=lambda j: (c_x[j], j))[:copies]]
+    return np.array(sorted(keep), np.int64)
+
+
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
           merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
@@ -378,15 +394,18 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     W = W[:, used]
     Bt = model.B[:, used].T.tocsr().astype(float)           # (n_e, n_c)
     cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
+    cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)))
     Bt = Bt[:, cand]
     n_x, n_y = len(cand), len(used)
     link = sp.hstack([-Bt, sp.diags(model.need[used].astype(float), format="csr")], format="csr")  # k_e y − Σx ≤ 0
     need = sp.hstack([sp.csr_matrix((len(act), n_x)), W], format="csr")     # W y ≥ req
-    count = sp.hstack([sp.csr_matrix(np.ones((1, n_x))), sp.csr_matrix((1, n_y))], format="csr")
     constraints = [LinearConstraint(link, -np.inf, 0.0),
-                   LinearConstraint(need, model.required[act], np.inf),
-                   LinearConstraint(count, 0.0, greedy_len)]            # greedy's upper bound
-    c = np.concatenate([c_x[cand], np.zeros(n_y)])
+                   LinearConstraint(need, model.required[act], np.inf)]
+    # The objective is the pose count alone, integral, which HiGHS detects and uses to prune
+    # (a node whose bound exceeds incumbent − 1 is closed); the cost tie-break is applied after
+    # (:func:`_cheaper_swaps`). A cardinality cut at the greedy size was tried and removed: on a
+    # 158k-triangle ROI it tripled presolve and starved HiGHS's own heuristics.
+    c = np.concatenate([np.ones(n_x), np.zeros(n_y)])
     # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
     # y_e = count / k_e would credit a partly covered element, so those y are binary
     integrality = np.concatenate([np.ones(n_x), (model.need[used] > 1).astype(float)])
@@ -395,12 +414,43 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
                options={"time_limit": remaining, "disp": False, "mip_rel_gap": mip_rel_gap})
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
+    if res.status == 0 and res.x is not None:
+        bound = max(bound, float(np.round(res.fun)))       # proved optimal count
     if res.x is not None:
         x_chosen = [int(cand[k]) for k in np.flatnonzero(res.x[:n_x] > 0.5)]
-        if _feasible(model, _covered_by(model, x_chosen)) and c_x[x_chosen].sum() <= greedy_obj + 1e-12:
-            return finish(x_chosen, "optimal" if res.status == 0 else "time_limit", bound)
+        if _feasible(model, _covered_by(model, x_chosen)) and len(x_chosen) <= greedy_len:
+            x_chosen = _cheaper_swaps(model, x_chosen, c_x)
+            if len(x_chosen) < greedy_len or c_x[x_chosen].sum() <= greedy_obj + 1e-12:
+                return finish(x_chosen, "optimal" if res.status == 0 else "time_limit", bound)
     # no incumbent in time (or one that fails the exact check, which would be a numerical slip)
-    return finish(greedy, "greedy", bound)
+    return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
+
+
+def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[int]:
+    """The tie-break: each chosen pose (costliest first) replaced by the cheapest candidate that
+    keeps every requirement met, if it is cheaper. Same pose count, lower or equal cost."""
+    chosen = list(chosen)
+    if not chosen or np.ptp(c_x) == 0:
+        return chosen
+    B = model.B.tocsr()
+    act = np.flatnonzero(model.active)
+    W, need = model.W[act].tocsr(), model.required[act]
+    order = np.argsort(c_x, kind="stable")
+    for j in sorted(chosen, key=lambda j: -c_x[j]):
+        rest = [k for k in chosen if k != j]
+        count = np.asarray(B[rest].sum(axis=0)).ravel() if rest else np.zeros(B.shape[1])
+        for alt in order:
+            if c_x[alt] >= c_x[j]:
+                break
+            if alt in rest:
+                continue
+            row = B.indices[B.indptr[alt]:B.indptr[alt + 1]]
+            c2 = count.copy()
+            c2[row] += 1
+            if np.all(W @ (c2 >= model.need).astype(float) >= need):
+                chosen = rest + [int(alt)]
+                break
+    return chosen
 
 
 # --- reference --------------------------------------------------------------------------------
