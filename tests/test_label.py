@@ -46,6 +46,9 @@ def test_covered_triangles_equal_brute_force(stair, rng):
         want |= np.linalg.norm(q - p, axis=1) <= 0.3
     assert want.sum() > 100
     assert np.array_equal(got, want)
+    mask = rng.random(stair.n_triangles) < 0.5
+    assert np.array_equal(covered_triangles(stair, pts, 0.3, mask=mask), want & mask)
+    assert np.array_equal(covered_triangles(stair, pts, 0.3, chunk=37), want)   # chunked alike
 
 
 def test_icp_recovers_a_known_pose_error(stair, rng):

@@ -75,7 +75,7 @@ def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale
     rec = twin.scan(part, config).recording(twin.describe())
     vis, cov, reg = label_recording(part, scanner, rec, strict=False)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
-    nom_cov = covered_triangles(part, config.to_part(nominal.points)) & vis
+    nom_cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)
     hpr = hpr_visible(part, scanner, config)
     return {
         "triangles": tri.astype(np.int32),

@@ -17,11 +17,14 @@ EPS_D_MM = 0.3
 
 
 def covered_triangles(part: Part, points: np.ndarray, eps_mm: float = EPS_D_MM,
-                      chunk: int = 200_000) -> np.ndarray:
+                      chunk: int = 100_000, mask: np.ndarray | None = None) -> np.ndarray:
     """(T,) bool: triangles with at least one of ``points`` (N, 3, part frame) within ``eps_mm``.
 
-    Candidates: the points within eps + (largest barycentre-to-corner distance) of each triangle's
-    barycentre (k-d tree over the points), then the exact point-to-triangle distance.
+    ``mask`` (T,) bool restricts the test to those triangles (the others come out False): callers
+    that keep only theoretically visible ones save most of the work. Candidates: (triangle, point)
+    pairs whose barycentre-to-point distance is at most eps + the triangle's largest
+    barycentre-to-corner distance, from two k-d trees (``sparse_distance_matrix``, no Python
+    lists), then the exact point-to-triangle distance.
     """
     from scipy.spatial import cKDTree
 
@@ -29,25 +32,25 @@ def covered_triangles(part: Part, points: np.ndarray, eps_mm: float = EPS_D_MM,
     pts = np.asarray(points, float)
     if len(pts) == 0:
         return out
-    corners = part.corners
-    centres = part.barycentres
-    reach = np.linalg.norm(corners - centres[:, None], axis=2).max(axis=1)
-    tree = cKDTree(pts)
-    # Only triangles near any point are worth a query.
-    near = np.isfinite(tree.query(centres, k=1, distance_upper_bound=eps_mm + reach.max())[0])
-    tris = np.flatnonzero(near)
+    tris = np.arange(part.n_triangles) if mask is None else np.flatnonzero(mask)
+    if len(tris) == 0:
+        return out
+    points_tree = cKDTree(pts)
     for s in range(0, len(tris), chunk):
         t = tris[s:s + chunk]
-        lists = tree.query_ball_point(centres[t], eps_mm + reach[t])
-        counts = np.fromiter((len(x) for x in lists), np.int64, len(t))
-        if counts.sum() == 0:
+        corners = part.corners[t]
+        centres = part.barycentres[t]
+        reach = np.sqrt(((corners - centres[:, None]) ** 2).sum(axis=2).max(axis=1))
+        pairs = cKDTree(centres).sparse_distance_matrix(points_tree, eps_mm + reach.max(), output_type="ndarray")
+        i, j = pairs["i"], pairs["j"]
+        keep = pairs["v"] <= eps_mm + reach[i]
+        i, j = i[keep], j[keep]
+        if len(i) == 0:
             continue
-        owner = np.repeat(t, counts)
-        cand = np.fromiter((i for x in lists for i in x), np.int64, counts.sum())
-        c = corners[owner]
-        q = closest_point_on_triangles(pts[cand], c[:, 0], c[:, 1], c[:, 2])
-        hit = np.einsum("ij,ij->i", q - pts[cand], q - pts[cand]) <= eps_mm ** 2
-        out[owner[hit]] = True
+        q = closest_point_on_triangles(pts[j], corners[i, 0], corners[i, 1], corners[i, 2])
+        d = q - pts[j]
+        hit = np.einsum("ij,ij->i", d, d) <= eps_mm ** 2
+        out[t[i[hit]]] = True
     return out
 
 
@@ -81,5 +84,5 @@ def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, re
     if reg is not None:
         pts = transform(pts, reg.T)
     vis = visible(part, scanner, recording.config)
-    cov = covered_triangles(part, pts, eps_mm) & vis
+    cov = covered_triangles(part, pts, eps_mm, mask=vis)
     return vis, cov, reg

@@ -218,7 +218,7 @@ class Comparator:
         left = self.scanner.left
         uv, _ = left.project(np.asarray(points_scanner, float).reshape(-1, 3))
         vis = self.visible(config)
-        cov = covered_triangles(self.part, moved[ok], EPS_D_MM) & vis
+        cov = covered_triangles(self.part, moved[ok], EPS_D_MM, mask=vis)
         obs = Observation(moved, dist, signed, tri, uv, vis, cov, correction, reg)
         obs.cells.update(cell_statistics(obs, left.width, left.height))
         if intensity is not None and len(intensity) == len(moved) and len(moved) >= 10:

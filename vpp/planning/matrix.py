@@ -60,7 +60,7 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
                 covs = [np.zeros(part.n_triangles, bool)] * len(members)
             else:
                 scans = vs.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
-                covs = [covered_triangles(part, cfg.to_part(s.points)) & vis for s in scans]
+                covs = [covered_triangles(part, cfg.to_part(s.points), mask=vis & roi_mask) for s in scans]
         elif not (vis & roi_mask).any():
             covs = [np.zeros(part.n_triangles, bool)] * len(members)
         elif hasattr(predictor, "exposures"):  # one trace for all exposures of the view

@@ -216,7 +216,7 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
         if "fov" in out:
             out["fov"] |= vis
         if "simulated" in out:
-            out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points)) & vis
+            out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points), mask=vis)
         if "learned" in out and predictor is not None:
             out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
     return out

@@ -61,7 +61,7 @@ def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mas
             pts = vs.scan(part, cfg).points
         except Exception:  # outside the volume etc.: covers nothing
             return np.zeros(part.n_triangles, bool)
-        return covered_triangles(part, cfg.to_part(pts)) & vis & roi_mask
+        return covered_triangles(part, cfg.to_part(pts), mask=vis & roi_mask)
 
     out = list(poses)
     for k, p in enumerate(poses):
