@@ -66,6 +66,7 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
     if args.quick:
         args.parts, args.draws = ["pocket"], 4
@@ -123,15 +124,14 @@ def main() -> None:
                                     "met": float(np.mean([x >= req[f] - 1e-9 for x in v]))}
                            for f, v in achieved.items()}}
             results[f"{name}/{variant}"] = r
-            out = ROOT / "benchmarks" / "results"
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "first_time_right.partial.json").write_text(json.dumps(results, indent=2) + "\n")
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).with_suffix(".partial.json").write_text(json.dumps(results, indent=2) + "\n")
             short = sorted((v["met"], f) for f, v in r["faces"].items())[:2]
             print(f"{name:10}{variant:11}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
-    out = ROOT / "benchmarks" / "results"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "first_time_right.json").write_text(json.dumps(results, indent=2) + "\n")
+    Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "scale": args.scale,
+                                                       "edge_length": args.edge_length},
+                                          "results": results}, indent=2) + "\n")
 
 
 if __name__ == "__main__":
