@@ -37,17 +37,20 @@ GOALS = {"top1_accuracy": 0.90, "false_alarm_rate": 0.10, "mismatch_removed": 0.
 
 
 def cases(quick: bool, effects, parts, per_effect: int = 3) -> list[tuple[str, str, int]]:
-    """(part, effect or "none", case seed) of the run."""
-    out = []
+    """(part, effect or "none", case seed) of the run, round-robin: the first case of every effect
+    and the first controls, then the second round, and so on, so that a run cut short (see
+    ``--resume``) still covers every effect and some controls."""
     per_effect = 1 if quick else per_effect
-    k = 0
+    rounds = [[] for _ in range(per_effect)]
     for j, effect in enumerate(effects):
         for r in range(per_effect):
-            out.append((parts[(j + r) % len(parts)], effect, 100 + k))
-            k += 1
+            rounds[r].append((parts[(j + r) % len(parts)], effect, 100 + j * per_effect + r))
     controls = [(parts[c % len(parts)], "none", 900 + c) for c in range(2)] if quick else \
         [(p, "none", 900 + 10 * i + c) for i, p in enumerate(parts) for c in range(2)]
-    return out + controls
+    out = []
+    for r, block in enumerate(rounds):
+        out += block + controls[r::per_effect]
+    return out
 
 
 def run_case(part_name: str, effect: str, case_seed: int, parts_cache: dict, keep: Path | None) -> dict:
