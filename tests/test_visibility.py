@@ -84,6 +84,9 @@ def test_visibility_matches_a_numpy_reference_computation():
         ok &= (np.einsum("ij,ij->i", n, c - p) > 0) & (hits.t >= dist)
     assert got.sum() > 100 and (~got).sum() > 100
     assert np.array_equal(got, ok), np.flatnonzero(got != ok)[:10]
+    # restricted to a subset of triangles: the same answer there, nothing elsewhere
+    sub = np.random.default_rng(0).random(part.n_triangles) < 0.3
+    assert np.array_equal(visible(part, scanner, cfg, mask=sub), ok & sub)
 
 
 def test_convex_part_hpr_agrees_with_embree():

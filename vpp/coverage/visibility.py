@@ -57,15 +57,22 @@ def device_centres(scanner: Scanner, config: ScanConfig) -> dict[str, np.ndarray
     return {k: config.to_part(c[None])[0] for k, c in centres.items()}
 
 
-def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None) -> Visibility:
+def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None,
+               mask: np.ndarray | None = None) -> Visibility:
     """All parts of the theoretical-visibility test (see module docstring).
 
     Only triangles inside the volume are tested further, and the occlusion rays of all three
-    devices go to Embree as one batch, so that its threads stay busy.
+    devices go to Embree as one batch, so that its threads stay busy. ``mask`` (T,) bool: test
+    only those triangles (the others come out not visible; occluders are still the whole mesh).
     """
     t = part.n_triangles
     p = part.barycentres
-    in_volume = scanner.measurement_volume.contains(config.to_scanner(p), scale=fov_scale)
+    if mask is None:
+        in_volume = scanner.measurement_volume.contains(config.to_scanner(p), scale=fov_scale)
+    else:
+        sel = np.flatnonzero(mask)
+        in_volume = np.zeros(t, bool)
+        in_volume[sel] = scanner.measurement_volume.contains(config.to_scanner(p[sel]), scale=fov_scale)
     cand = np.flatnonzero(in_volume)
     pc, nc = p[cand], part.normals[cand]
     # Embree takes float32; build the rays in float32 once. A direction that is the whole segment
@@ -101,9 +108,11 @@ def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: floa
     return Visibility(in_volume, facing, clear, vis)
 
 
-def visible(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None) -> np.ndarray:
-    """(T,) bool: triangles theoretically visible from ``config`` (DESIGN.md definition)."""
-    return visibility(part, scanner, config, fov_scale).visible
+def visible(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None,
+            mask: np.ndarray | None = None) -> np.ndarray:
+    """(T,) bool: triangles theoretically visible from ``config`` (DESIGN.md definition), among
+    ``mask`` when given."""
+    return visibility(part, scanner, config, fov_scale, mask).visible
 
 
 def hpr_visible(part: Part, scanner: Scanner, config: ScanConfig, gamma: float = 3.0,

@@ -52,7 +52,7 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
     for k, (view, members) in enumerate(by_view.items()):
         first = candidates[members[0]]
         cfg = first.config()
-        vis = visible(part, scanner, cfg)
+        vis = visible(part, scanner, cfg, mask=roi_mask)   # only ROI triangles count here
         if model == "fov":
             covs = [vis] * len(members)
         elif model == "simulated":
