@@ -155,12 +155,19 @@ def test_located_regions_name_the_mismatching_face(stair):
     assert sum(r["share"] for r in d.located) == pytest.approx(1.0, abs=1e-3)
 
 
-@pytest.mark.parametrize("effect, rivals", [("pose_error", ("lens_distortion",)),
-                                            ("material_mismatch", ("ambient_light",))])
+#: Each effect against the term most easily mistaken for it (the full ranking is the slow test).
+SMALL_CASES = [("interreflection", ("ambient_light",)), ("ambient_light", ("material_mismatch",)),
+               ("defocus", ("subsurface",)), ("subsurface", ("defocus",)),
+               ("lens_distortion", ("pose_error",)), ("pose_error", ("lens_distortion",)),
+               ("micro_geometry", ("material_mismatch",)), ("unmodelled_geometry", ("interreflection",)),
+               ("material_mismatch", ("ambient_light",))]
+
+
+@pytest.mark.parametrize("effect, rivals", SMALL_CASES)
 def test_small_case_finds_the_hidden_effect(stair, effect, rivals):
     part, scanner, _ = stair
-    d = diagnose(part, scanner, _recordings(stair, effect, n=2, scale=0.2), terms=(effect,) + rivals,
-                 refine_evals=0, scale=0.2)
+    d = diagnose(part, scanner, _recordings(stair, effect, n=3, scale=0.25), terms=(effect,) + rivals,
+                 refine_evals=0, scale=0.25)
     assert d.effect == effect, d.reason
 
 
@@ -171,3 +178,7 @@ def test_every_effect_is_found_among_all_terms(stair, effect):
     d = diagnose(part, scanner, _recordings(stair, effect, n=3, seed=21))
     assert d.effect == effect, d.reason
     assert d.fit["after"]["discrepancy"] < d.fit["before"]["discrepancy"]
+
+
+def test_every_effect_has_a_small_case():
+    assert sorted(e for e, _ in SMALL_CASES) == sorted(EFFECTS)
