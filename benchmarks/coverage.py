@@ -71,7 +71,7 @@ def evaluate_all(models: dict, gbt, samples) -> dict:
         rows["HPR"].append(metrics(s.baselines["hpr"], s.labels))
         rows["nominal simulation"].append(metrics(s.baselines["nominal simulation"], s.labels))
     for name, (ck, group) in models.items():
-        preds = predict_samples(ck.model, ck.normalizer, samples, group)
+        preds = predict_samples(ck.model, ck.normalizer, samples, group, ck.meta.get("threshold", 0.5))
         rows[name] = [metrics(p, s.labels) for p, s in zip(preds, samples)]
     if gbt is not None:
         rows["gradient boosting (54 features)"] = [metrics(gbt.predict(s.raw).astype(bool), s.labels) for s in samples]

@@ -66,6 +66,7 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
+    ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
     if args.quick:
@@ -76,7 +77,7 @@ def main() -> None:
         try:
             from vpp.coverage.predict import load_predictor
 
-            predictor = load_predictor()
+            predictor = load_predictor(args.model)
         except Exception as exc:  # no shipped model yet
             print(f"learned: skipped ({exc})")
             args.models = [m for m in args.models if m.split(":")[0] != "learned"]

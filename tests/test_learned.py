@@ -49,7 +49,7 @@ def test_train_evaluate_predict(tiny, tmp_path):
     out, files = tiny
     model = tmp_path / "m.pt"
     assert main(["train", str(out), "--out", str(model), "--epochs", "2", "--m", "4", "--depth", "3",
-                 "--voxel-size", "1.5", "--lr", "1e-3", "-q"]) == 0
+                 "--voxel-size", "1.5", "--lr", "1e-3", "--calibrate-threshold", "-q"]) == 0
     hist = json.loads(model.with_suffix(".history.json").read_text())
     assert len(hist["history"]) == 2 and np.isfinite(hist["history"][-1]["loss"])
     report = tmp_path / "r.json"
@@ -62,7 +62,10 @@ def test_train_evaluate_predict(tiny, tmp_path):
                  "--model", str(model), "--edge-length", "4", "--out", str(pred), "-q"]) == 0
     vis, cov = np.load(pred / "visible.npy"), np.load(pred / "covered.npy")
     prob = np.load(pred / "probability.npy")
-    assert not (cov & ~vis).any() and ((prob >= 0.5) == cov).all()
+    from vpp.coverage.net import load_checkpoint
+
+    t = load_checkpoint(model).meta["threshold"]
+    assert 0.0 < t < 1.0 and not (cov & ~vis).any() and ((prob >= t) == cov).all()
 
 
 def test_unet_baseline_trains_through_the_same_loop(tiny, tmp_path):
@@ -96,3 +99,22 @@ def test_coverage_benchmark_runs_end_to_end(tiny, tmp_path):
             "gradient boosting (54 features)"} <= set(t)
     assert sum(k.startswith("3DSCP-Net group") for k in t) == 4
     assert t["FOV-only"]["recall"] == 1.0 and set(d["sensitivity"]) == {"0.1 mm", "0.5 mm", "1.0 mm"}
+
+
+def test_threshold_calibration_picks_the_fbeta_optimum():
+    """Two configurations; covered triangles have probabilities 0.72–0.9, the others 0.1–0.65:
+    the first grid threshold at or above 0.65 separates them exactly (Fβ 1), 0.5 does not."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.train import calibrate_threshold
+
+    rng = np.random.default_rng(0)
+    samples, probs = [], []
+    for _ in range(2):
+        lab = rng.random(200) < 0.3
+        p = np.where(lab, rng.uniform(0.72, 0.9, 200), rng.uniform(0.1, 0.65, 200))
+        samples.append(SimpleNamespace(labels=lab))
+        probs.append(p)
+    t, f = calibrate_threshold(probs, samples)
+    assert t in (0.65, 0.7) and f == pytest.approx(1.0)   # both separate the classes exactly
+    assert metrics(probs[0] >= 0.5, samples[0].labels)["fbeta"] < 0.95

@@ -267,7 +267,7 @@ def cmd_train(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     hist = train(files, out, val, model_type=args.type, m=args.m, depth=args.depth, voxel_size=args.voxel_size,
                  group=args.group, epochs=args.epochs, lr=args.lr, batch=args.batch, patience=args.patience,
-                 seed=args.seed, progress=say)
+                 seed=args.seed, calibrate=args.calibrate_threshold, progress=say)
     out.with_suffix(".history.json").write_text(json.dumps(hist, indent=2) + "\n")
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
     return 0
@@ -404,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (paper 1e-4)")
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--patience", type=int, default=5, help="early stopping patience, epochs")
+    p.add_argument("--calibrate-threshold", action="store_true",
+                   help="choose the decision threshold on the validation scans (default 0.5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_train)

@@ -40,7 +40,8 @@ def _load(path):
 
 
 def predict(part, scanner, config, checkpoint, seed: int = 0):
-    """(visible (T,) bool, probability (T,) float, covered (T,) bool)."""
+    """(visible (T,) bool, probability (T,) float, covered (T,) bool); covered = probability at or
+    above the checkpoint's decision threshold (chosen on validation scans; 0.5 when absent)."""
     return predict_exposures(part, scanner, config, [config.exposure_us], checkpoint, seed)[0]
 
 
@@ -69,7 +70,7 @@ def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int
             with torch.no_grad():
                 p = torch.softmax(checkpoint.model(x), dim=1)[:, 1].numpy()
             prob[f.triangles] = p[v.tri_to_voxel]
-        out.append((visible, prob, prob >= 0.5))
+        out.append((visible, prob, prob >= float(checkpoint.meta.get("threshold", 0.5))))
     return out
 
 

@@ -89,6 +89,37 @@ def _batch(samples, normalizer, group, device="cpu"):
     return x, y
 
 
+def probability_samples(model, normalizer, samples, group: int = 5) -> list[np.ndarray]:
+    """Per-triangle covered probabilities of each sample."""
+    import torch
+
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for s in samples:
+            x, _ = _batch([s], normalizer, group)
+            p = torch.softmax(model(x), dim=1)[:, 1].numpy()
+            out.append(p[s.tri_to_voxel])
+    return out
+
+
+#: Decision thresholds tried by :func:`calibrate_threshold`.
+THRESHOLDS = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
+
+
+def calibrate_threshold(probabilities: list[np.ndarray], samples) -> tuple[float, float]:
+    """The decision threshold on the covered probability that maximises the validation Fβ
+    averaged per configuration (the metric of the tables), and that Fβ. The balanced loss makes
+    the network's 0.5 a prior-free boundary, not the best one for Fβ with β < 1 (precision
+    weighs more)."""
+    best = (0.5, -1.0)
+    for t in THRESHOLDS:
+        f = mean_metrics([metrics(p >= t, s.labels) for p, s in zip(probabilities, samples)])["fbeta"]
+        if f > best[1] + 1e-12:
+            best = (float(t), float(f))
+    return best
+
+
 def predict_samples(model, normalizer, samples, group: int = 5, threshold: float = 0.5) -> list[np.ndarray]:
     """Per-triangle covered predictions (bool) of each sample."""
     import torch
@@ -106,7 +137,7 @@ def predict_samples(model, normalizer, samples, group: int = 5, threshold: float
 def train(train_files, out_path: str | Path, val_files=None, *, model_type: str = "scpnet", m: int = 8,
           depth: int = 4, voxel_size: float = 0.28, group: int = 5, epochs: int = 30, lr: float = 1e-4,
           batch: int = 8, patience: int = 5, seed: int = 0, val_fraction: float = 0.2, threads: int | None = None,
-          balanced: bool = True,
+          balanced: bool = True, calibrate: bool = False,
           progress: Callable[[str], None] | None = None) -> dict:
     """Train a model; write the best checkpoint to ``out_path``; returns the history."""
     import torch
@@ -175,7 +206,18 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         elif epoch - best_epoch >= patience:
             say(f"early stop: no better validation Fβ for {patience} epochs (best {best:.3f} at {best_epoch})")
             break
-    return {"best_epoch": best_epoch, "best_val_fbeta": best, "history": history}
+    if not calibrate:
+        return {"best_epoch": best_epoch, "best_val_fbeta": best, "history": history, "threshold": 0.5}
+    # the decision threshold, chosen on the validation scans with the best weights (opt-in: on a
+    # validation set of 8 scans it was measured to overfit, benchmarks/RESULTS.md)
+    from vpp.coverage.net import load_checkpoint
+
+    ck = load_checkpoint(out_path)
+    threshold, fb = calibrate_threshold(probability_samples(ck.model, normalizer, va, group), va)
+    save_checkpoint(out_path, ck.model, normalizer, dict(ck.model.config), {**ck.meta, "threshold": threshold,
+                                                                             "val_fbeta_at_threshold": fb})
+    say(f"decision threshold {threshold:.2f} (validation Fβ per configuration {fb:.3f})")
+    return {"best_epoch": best_epoch, "best_val_fbeta": best, "history": history, "threshold": threshold}
 
 
 def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None, progress=None) -> dict:
@@ -202,7 +244,8 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
             rows[name].append(metrics(s.baselines[name], s.labels))
     if ck is not None:
         t0 = time.perf_counter()
-        preds = predict_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5))
+        preds = predict_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5),
+                                ck.meta.get("threshold", 0.5))
         seconds = (time.perf_counter() - t0) / max(len(samples), 1)
         rows["3DSCP-Net"] = [metrics(p, s.labels) for p, s in zip(preds, samples)]
         say(f"3DSCP-Net inference {seconds:.3f} s per configuration")
