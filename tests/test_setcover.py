@@ -209,3 +209,17 @@ def test_repeated_rows_do_not_change_the_optimum(rng):
         assert all(j % 3 == 0 for j in r.chosen), trial      # the cheapest of each repeat
         r2 = solve(rep, areas, groups, cost=cost, redundancy=2)
         assert len(r2.chosen) == len(brute_force(rep, areas, groups, redundancy=2)), trial
+
+
+def test_reported_bound_never_exceeds_the_optimum(rng, monkeypatch):
+    """With HiGHS given no time the bound is the area bound alone; it stays a lower bound."""
+    import vpp.planning.setcover as S
+
+    for trial in range(20):
+        A, areas, groups = random_instance(rng)
+        best = len(brute_force(A, areas, groups))
+        r = solve(A, areas, groups, time_limit=1e-6)
+        assert r.bound <= best + 1e-9 and len(r.chosen) >= best, trial
+        monkeypatch.setattr(S, "PRESOLVE_MAX_NNZ", 0)           # the no-presolve path, same optimum
+        assert len(solve(A, areas, groups, time_limit=10).chosen) == best, trial
+        monkeypatch.undo()

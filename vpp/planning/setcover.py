@@ -73,6 +73,8 @@ REQ_TOL = 1e-9
 #: Sum of the tie-break terms over any plan stays below this, far under the value of one pose,
 #: so that HiGHS's relative gap can never trade a pose for a cheaper plan.
 TIE_BREAK_TOTAL = 0.1
+#: Link non-zeros above which HiGHS runs without presolve, so that its time limit holds.
+PRESOLVE_MAX_NNZ = 4_000_000
 
 
 @dataclass(frozen=True)
@@ -410,10 +412,15 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     # y_e = count / k_e would credit a partly covered element, so those y are binary
     integrality = np.concatenate([np.ones(n_x), (model.need[used] > 1).astype(float)])
     remaining = max(0.1, time_limit - (time.perf_counter() - t0))
-    res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0),
-               options={"time_limit": remaining, "disp": False, "mip_rel_gap": mip_rel_gap})
+    # HiGHS's presolve does not look at the clock: on a model of ~9 M link non-zeros (a simulated
+    # matrix of a 158k-triangle ROI) it ran 110 s past a 60 s limit. Large models go without it.
+    options = {"time_limit": remaining, "disp": False, "mip_rel_gap": mip_rel_gap}
+    if Bt.nnz > PRESOLVE_MAX_NNZ:
+        options["presolve"] = False
+    res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0), options=options)
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
+    bound = max(bound, _area_bound(model, Bt, W, act, cand))
     if res.status == 0 and res.x is not None:
         bound = max(bound, float(np.round(res.fun)))       # proved optimal count
     if res.x is not None:
@@ -424,6 +431,18 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
                 return finish(x_chosen, "optimal" if res.status == 0 else "time_limit", bound)
     # no incumbent in time (or one that fails the exact check, which would be a numerical slip)
     return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
+
+
+def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndarray, cand: np.ndarray) -> float:
+    """A lower bound on the pose count that needs no solver: each active group needs at least
+    ⌈required area / the most any one candidate covers of it⌉ poses (valid under redundancy too,
+    since a k-fold cover is also a cover)."""
+    per_candidate = (W @ Bt).toarray() if sp.issparse(W @ Bt) else W @ Bt    # (n_active, n_x) mm²
+    best = per_candidate.max(axis=1) if per_candidate.size else np.zeros(len(act))
+    need = model.required[act]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(best > 0, np.ceil(need / np.maximum(best, 1e-300) - 1e-9), 0.0)
+    return float(k.max()) if k.size else 0.0
 
 
 def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[int]:
