@@ -11,7 +11,8 @@ the twin, the recordings are registered and labelled (ICP, ε_d = 0.3 mm), the c
 face is the union over the poses. First time right = every spec's faces reach their required
 coverage on that first execution. When an execution falls short, the candidate poses are tried in
 order of a second simulated plan (seed 1), each scanned by the same twin, until the requirements
-are met or 5 extra poses were spent: "extra poses" is that count. Writes
+are met or 5 extra poses (or all of that plan's poses) were spent: "extra poses" is that count,
+"finished" the share of executions met in the end. Writes
 benchmarks/results/first_time_right.json.
 """
 
@@ -97,7 +98,7 @@ def main() -> None:
                      predictor=predictor if model == "learned" else None)
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
-            ftr, extras, achieved = [], [], {f: [] for f in req}
+            ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
             for draw in range(args.draws):
                 covered = execute(part, scanner, poses, draw, args.scale)
                 ok = met(part, covered, req)
@@ -105,7 +106,7 @@ def main() -> None:
                     m = part.face_ids == f
                     achieved[f].append(float(part.areas[m & covered].sum() / part.areas[m].sum()))
                 ftr.append(all(ok.values()))
-                extra = 0
+                extra, done = 0, ftr[-1]
                 if not ftr[-1]:
                     # finish the job: add the simulated plan's predicted-best poses for what is missing
                     missing = [f for f, v in ok.items() if not v]
@@ -115,9 +116,13 @@ def main() -> None:
                         extra += 1
                         covered |= execute(part, scanner, [(q.T_part_scanner, q.exposure_us)], draw + 100, args.scale)
                         if all(met(part, covered, {f: req[f] for f in missing}).values()):
+                            done = True
                             break
                 extras.append(extra)
+                finished.append(done)
             r = {"ftr_rate": float(np.mean(ftr)), "poses": len(poses), "extra_poses_mean": float(np.mean(extras)),
+                 # executions met after the extra poses (the rest ran out of the second plan's poses)
+                 "finished_rate": float(np.mean(finished)),
                  "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
