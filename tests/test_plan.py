@@ -68,6 +68,27 @@ def test_redundant_fov_plan_sees_every_counted_triangle_twice(box):
     assert box.areas[(count >= 2) & top].sum() >= 0.95 * box.areas[top].sum()
 
 
+def test_simulated_plan_with_a_physics_term_switched_on(box, tmp_path):
+    """Terms (what vpp diagnose found) enter the simulated coverage model: a robot that misses every
+    pose by 3 mm puts every point 3 mm from where the plan expects it, so the same spec becomes
+    unreachable (no ICP in the planner's model)."""
+    from vpp.simulation.terms import make_term
+
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1], "required_coverage": 0.5}]}, box)
+    assert plan(box, roi, Scanner.preset(), coverage="simulated", candidate_options=OPTS, scale=0.15).ok
+    miss = [make_term({"type": "pose_error", "dx_mm": 3.0, "dz_mm": 3.0})]
+    p = plan(box, roi, Scanner.preset(), coverage="simulated", candidate_options=OPTS, scale=0.15, terms=miss)
+    assert p.specs[0]["status"] == "unreachable" and p.specs[0]["predicted"]["simulated"]["1"] < 0.5
+    bad = tmp_path / "terms.json"
+    bad.write_text('[{"type": "sunshine"}]')
+    mesh = tmp_path / "box.ply"
+    write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
+    r = tmp_path / "roi.json"
+    r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
+    assert main(["plan", str(mesh), "--roi", str(r), "--terms", str(bad), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert not (tmp_path / "o").exists()
+
+
 def test_bottom_face_is_reported_unreachable(box):
     roi = parse_roi({"specs": [{"name": "base", "type": "flatness", "faces": ["bottom"]}]}, box)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)

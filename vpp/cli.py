@@ -195,8 +195,12 @@ def cmd_plan(args) -> int:
               "model": file_hash(args.model) if args.coverage == "learned" else None}
     if args.redundancy < 1:
         raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
+    from vpp.simulation.terms import load_terms
+
+    terms = load_terms(args.terms)
+    inputs["terms"] = file_hash(args.terms)
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
-                  redundancy=args.redundancy,
+                  redundancy=args.redundancy, terms=terms,
                   robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
@@ -366,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
     p.add_argument("--max-poses", type=int, default=None, help="at most this many poses")
     p.add_argument("--refine", action="store_true", help="nlopt refinement of the chosen poses (slower)")
+    p.add_argument("--terms", default=None,
+                   help="terms.json: physics terms switched on in the simulated coverage model "
+                        "(e.g. what vpp diagnose found)")
     p.add_argument("--redundancy", type=int, default=1, metavar="K",
                    help="each counted ROI triangle must be covered by K chosen poses (or by every "
                         "candidate that covers it): a margin against what the model misses (default 1)")

@@ -5,7 +5,8 @@ Three coverage models (``--coverage``):
 - ``fov``: theoretical visibility (:func:`vpp.coverage.visibility.visible`); exposure plays no part.
 - ``simulated``: the nominal virtual scanner (direct light, nominal materials, sensor) at a reduced
   camera resolution; a triangle is covered when a decoded point lies within ε_d of it. Each
-  geometric view is traced once and all its exposures come from the same signals.
+  geometric view is traced once and all its exposures come from the same signals. ``terms``
+  (physics terms, e.g. the inter-reflection that ``vpp diagnose`` found) are switched on in it.
 - ``learned``: a coverage predictor (3DSCP-Net) given as ``predictor(part, scanner, config) -> (T,)
   bool``; when it also has ``predictor.exposures(part, scanner, config, exposures_us)`` (the
   shipped one has) each view is traced once for all its exposures, as for ``simulated``.
@@ -33,8 +34,8 @@ MODELS = ("fov", "simulated", "learned")
 
 def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
                     model: str = "fov", scale: float = 0.25, seed: int = 0,
-                    predictor: Callable | None = None, progress: Callable[[str], None] | None = None
-                    ) -> sparse.csr_matrix:
+                    predictor: Callable | None = None, progress: Callable[[str], None] | None = None,
+                    terms=()) -> sparse.csr_matrix:
     """(n_candidates, n_roi_triangles) boolean CSR matrix (see the module docstring)."""
     if model not in MODELS:
         raise ValueError(f"coverage model must be one of {MODELS}, got {model!r}")
@@ -48,7 +49,7 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
     by_view: dict[int, list[int]] = defaultdict(list)
     for i, c in enumerate(candidates):
         by_view[c.view].append(i)
-    vs = VirtualScanner(scanner, seed=seed, scale=scale) if model == "simulated" else None
+    vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
     for k, (view, members) in enumerate(by_view.items()):
         first = candidates[members[0]]
         cfg = first.config()

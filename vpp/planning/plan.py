@@ -96,7 +96,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          max_poses: int | None = None, seed: int = 0, robot=None, refine: bool = False,
          time_limit_s: float = 60.0, scale: float = 0.2, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
-         inputs: dict | None = None, redundancy: int = 1) -> Plan:
+         inputs: dict | None = None, redundancy: int = 1, terms=()) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
     from vpp.planning.setcover import group_coverage, solve
 
@@ -117,7 +117,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         cands = [c for c in cands if reach[c.view]]
         say(f"{len(cands)} candidates reachable by the robot")
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
-                        predictor=predictor, progress=say) if cands else None
+                        predictor=predictor, progress=say, terms=terms) if cands else None
     req = face_requirements(roi)
     groups, group_faces = [], []
     for f, r in sorted(req.items()):
@@ -161,8 +161,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         from vpp.planning.refine import refine_poses
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
-                               predictor=predictor, robot=robot, progress=say)
-        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,))
+                               predictor=predictor, robot=robot, progress=say, terms=terms)
+        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
         met = lambda cov: {f for f, r in req.items() if face_coverage(part, cov, [f])[f] + 1e-9 >= r}  # noqa: E731
@@ -171,7 +171,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         else:
             say("refinement lost a face requirement: kept the unrefined poses")
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
-                                 models=("fov", "simulated") + (("learned",) if predictor else ()))
+                                 models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms)
     unmet_faces = {group_faces[g] for g in unmet_groups}
     specs = []
     for s in roi.specs:
@@ -201,7 +201,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = 0.2,
-                       predictor: Callable | None = None, models=("fov", "simulated")) -> dict[str, np.ndarray]:
+                       predictor: Callable | None = None, models=("fov", "simulated"), terms=()) -> dict[str, np.ndarray]:
     """Model → (T,) bool union over the poses of the triangles each model predicts covered."""
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
@@ -209,7 +209,7 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
     from vpp.simulation.virtual import VirtualScanner
 
     out = {m: np.zeros(part.n_triangles, bool) for m in models}
-    vs = VirtualScanner(scanner, seed=seed, scale=scale)
+    vs = VirtualScanner(scanner, terms, seed=seed, scale=scale)
     for p in poses:
         cfg = ScanConfig(p.T_part_scanner, p.exposure_us)
         vis = visible(part, scanner, cfg)

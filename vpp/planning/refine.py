@@ -36,8 +36,8 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mask: np.ndarray, model: str,
                  scale: float = 0.2, seed: int = 0, predictor: Callable | None = None, robot=None,
-                 max_eval: int = 12, margin_mm: float = 1.0, progress: Callable[[str], None] | None = None
-                 ) -> list[PlannedPose]:
+                 max_eval: int = 12, margin_mm: float = 1.0, progress: Callable[[str], None] | None = None,
+                 terms=()) -> list[PlannedPose]:
     """Refined copies of ``poses`` (see the module docstring)."""
     import nlopt
 
@@ -46,7 +46,7 @@ def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mas
     from vpp.simulation.virtual import VirtualScanner
 
     say = progress or (lambda m: None)
-    vs = VirtualScanner(scanner, seed=seed, scale=scale)
+    vs = VirtualScanner(scanner, terms, seed=seed, scale=scale)
     lo_e, hi_e = scanner.sensor.exposure_range_us
     rng = np.random.default_rng([seed, 99])
 
