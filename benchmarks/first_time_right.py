@@ -5,7 +5,8 @@
 
 For each example part and its roi.json: a plan per coverage model (FOV-only, nominal simulation,
 learned when a model is available; ``MODEL:K`` plans with redundancy K, every counted triangle
-covered by K poses), then each plan executed under ``--draws`` seeded nuisance draws
+covered by K poses; ``MODEL@terms.json`` switches those physics terms on in the simulated model),
+then each plan executed under ``--draws`` seeded nuisance draws
 of the reality twin (every physics term on, :mod:`vpp.simulation.twin`): every pose is scanned by
 the twin, the recordings are registered and labelled (ICP, ε_d = 0.3 mm), the coverage of each
 face is the union over the poses. First time right = every spec's faces reach their required
@@ -32,6 +33,7 @@ from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
+from vpp.simulation.terms import load_terms
 from vpp.simulation.twin import RealityTwin
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,10 +94,11 @@ def main() -> None:
         robot = Robot()
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
         for variant in args.models:
-            model, _, k = variant.partition(":")
+            spec, _, terms_path = variant.partition("@")
+            model, _, k = spec.partition(":")
             t0 = time.perf_counter()
             p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
-                     predictor=predictor if model == "learned" else None)
+                     predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None))
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
@@ -133,7 +136,7 @@ def main() -> None:
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             Path(args.out).with_suffix(".partial.json").write_text(json.dumps(results, indent=2) + "\n")
             short = sorted((v["met"], f) for f, v in r["faces"].items())[:2]
-            print(f"{name:10}{variant:11}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
+            print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "scale": args.scale,
                                                        "edge_length": args.edge_length},
