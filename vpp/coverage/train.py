@@ -122,16 +122,7 @@ def calibrate_threshold(probabilities: list[np.ndarray], samples) -> tuple[float
 
 def predict_samples(model, normalizer, samples, group: int = 5, threshold: float = 0.5) -> list[np.ndarray]:
     """Per-triangle covered predictions (bool) of each sample."""
-    import torch
-
-    model.eval()
-    out = []
-    with torch.no_grad():
-        for s in samples:
-            x, _ = _batch([s], normalizer, group)
-            p = torch.softmax(model(x), dim=1)[:, 1].numpy()
-            out.append(p[s.tri_to_voxel] >= threshold)
-    return out
+    return [p >= threshold for p in probability_samples(model, normalizer, samples, group)]
 
 
 def train(train_files, out_path: str | Path, val_files=None, *, model_type: str = "scpnet", m: int = 8,
