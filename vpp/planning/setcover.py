@@ -420,7 +420,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0), options=options)
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
-    bound = max(bound, _area_bound(model, Bt, W, act, cand))
+    bound = max(bound, _area_bound(model, Bt, W, act))
     if res.status == 0 and res.x is not None:
         bound = max(bound, float(np.round(res.fun)))       # proved optimal count
     if res.x is not None:
@@ -433,15 +433,17 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
 
 
-def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndarray, cand: np.ndarray) -> float:
+def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndarray) -> float:
     """A lower bound on the pose count that needs no solver: each active group needs at least
     ⌈required area / the most any one candidate covers of it⌉ poses (valid under redundancy too,
     since a k-fold cover is also a cover)."""
-    per_candidate = (W @ Bt).toarray() if sp.issparse(W @ Bt) else W @ Bt    # (n_active, n_x) mm²
-    best = per_candidate.max(axis=1) if per_candidate.size else np.zeros(len(act))
-    need = model.required[act]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(best > 0, np.ceil(need / np.maximum(best, 1e-300) - 1e-9), 0.0)
+    per_candidate = W @ Bt                                   # (n_active, n_x) mm²
+    per_candidate = per_candidate.toarray() if sp.issparse(per_candidate) else np.asarray(per_candidate)
+    if not per_candidate.size:
+        return 0.0
+    best = per_candidate.max(axis=1)
+    ok = best > 0
+    k = np.ceil(model.required[act][ok] / best[ok] - 1e-9)
     return float(k.max()) if k.size else 0.0
 
 
@@ -452,8 +454,6 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[in
     if not chosen or np.ptp(c_x) == 0:
         return chosen
     B = model.B.tocsr()
-    act = np.flatnonzero(model.active)
-    W, need = model.W[act].tocsr(), model.required[act]
     order = np.argsort(c_x, kind="stable")
     for j in sorted(chosen, key=lambda j: -c_x[j]):
         rest = [k for k in chosen if k != j]
@@ -466,7 +466,7 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[in
             row = B.indices[B.indptr[alt]:B.indptr[alt + 1]]
             c2 = count.copy()
             c2[row] += 1
-            if np.all(W @ (c2 >= model.need).astype(float) >= need):
+            if _feasible(model, c2 >= model.need):
                 chosen = rest + [int(alt)]
                 break
     return chosen
