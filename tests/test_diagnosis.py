@@ -79,12 +79,17 @@ def test_regions_are_connected_components_with_area_shares():
 
 
 def test_fit_specs_cover_every_term_and_stay_in_range():
+    from types import SimpleNamespace
+
+    sim = SimpleNamespace(depth=219.0)  # what to_term reads of the simulator
     assert set(FIT_SPECS) == set(TERMS) == set(EFFECTS)
     for spec in FIT_SPECS.values():
-        assert 1 <= len(spec.params) <= 3
+        # a few parameters, except the fixture layout that is measured (vpp.diagnosis.fixtures)
+        assert 1 <= len(spec.params) <= 3 or spec.candidates is not None
         corners = [tuple(p.lo for p in spec.params), tuple(p.hi for p in spec.params)] + list(spec.grid)
         for values in corners:
-            make_term(spec.entry(values))                  # raises outside the term's own range
+            entry = spec.entry(values)
+            make_term(entry if spec.to_term is None else spec.to_term(entry, values, sim))  # in range
         for p in spec.params:
             for v in (p.lo, 0.5 * (p.lo + p.hi), p.hi):
                 assert p.from_unit(p.to_unit(v)) == pytest.approx(round(v) if p.integer else v)

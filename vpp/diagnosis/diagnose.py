@@ -50,6 +50,9 @@ MIN_EXPLAINED = 0.25
 REFINE_TOP = 2
 REFINE_HINT = 0.5
 REFINE_MAX = 3
+#: ... and a refined fit replaces its screening point only when it gains this share of the noise
+#: on the training recordings.
+REFINE_MIN_GAIN = 0.1
 #: Recordings need at least this fraction of their points within 3 mm of the part after ICP.
 MIN_OVERLAP = 0.05
 NOISE_SEED_OFFSET = 500_000
@@ -214,7 +217,8 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
         chosen += [k for k in order if k not in chosen and hints.get(k, {}).get("strength", 0) >= REFINE_HINT]
         for name in chosen[:REFINE_MAX] if refine_evals > 0 else []:
             say(f"fitting {name}")
-            results[name] = refine(sim, FIT_SPECS[name], results[name], nominal, maxeval=refine_evals)
+            results[name] = refine(sim, FIT_SPECS[name], results[name], nominal, maxeval=refine_evals,
+                                   min_improvement=REFINE_MIN_GAIN * noise_level)
     order = sorted(results, key=lambda k: -results[k].score)
     best = results[order[0]] if order else None
     need = max(threshold, MIN_EXPLAINED * excess)
@@ -271,7 +275,7 @@ def ranking_entry(part: Part, sim: Simulator, res: TermResult, hints: dict) -> d
         "effect": res.term,
         "score": round(res.score, 4),
         "parameters": spec.report(res.values),
-        "term": spec.entry(res.values),
+        "term": sim.term_entry(spec, res.values),
         "stage": res.stage,
         "faces": improved_faces(part, sim, res),
         "hint": hints.get(res.term),

@@ -1,7 +1,8 @@
 """Explain a mismatch: fit each physics term to the recordings and rank them by held-out gain.
 
 For every term of :data:`vpp.simulation.terms.TERMS` a :class:`FitSpec` names the one to three
-parameters worth fitting (the others stay at documented values), their bounds, and a coarse grid.
+parameters worth fitting (the others stay at documented values), their bounds, and a coarse grid;
+the fixtures' layout is measured instead (:mod:`vpp.diagnosis.fixtures`).
 A candidate is judged by re-simulation only: the recordings' configurations are simulated with the
 term switched on, each simulation is compared with its recording
 (:func:`vpp.diagnosis.compare.discrepancy`), and the term's *score* is the gain in agreement on
@@ -29,7 +30,15 @@ same in every recording's simulation, as it is on the real part and fixture.
 Such draws are not in a term's parameter table, yet they decide much of what the term does to a
 given part. A spec with ``draws`` > 1 therefore searches a discrete ``draw`` parameter as well:
 the scene's random draws of ``draws`` different seeds, the one that fits the training recordings
-best kept (a crude random search over the layout; refinement keeps it fixed).
+best kept (a crude random search over the tool-mark directions; refinement keeps it fixed). The
+clamps are not searched that way: their places are parameters of the term, measured on the
+recorded points off the part, and since one view may be the only one that shows a clamp, that
+term stays on in every fold (``always_on``): the held-out gains alone judge the measured layout.
+
+Refinement keeps a fold's screening point unless the fit gains at least a tenth of the noise of
+the comparison on the training recordings (a move within the noise fits the noise). The blur of
+defocus is searched as the circle of confusion at the recordings' depth and the focus distance,
+not as an aperture: aperture and focus alone trade off along a narrow valley.
 
 The robot's pose error is the one term whose parameters differ from scan to scan: each
 recording's simulation starts from the pose its own registration found (the nuisance every
@@ -60,7 +69,9 @@ class FitParam:
     shared value), bounds, and whether it is searched on a log scale or as an integer."""
 
     name: str
-    targets: tuple[str, ...]  # () for the discrete ``draw`` of a spec, which sets no term parameter
+    #: () for a parameter that sets no term parameter directly: the discrete ``draw`` of a spec,
+    #: or one that the spec's ``to_term`` maps
+    targets: tuple[str, ...]
     lo: float
     hi: float
     log: bool = False
@@ -98,6 +109,20 @@ class FitSpec:
     #: (simulator, spec) → the screening points, chosen from the recordings (replaces the grid;
     #: [] when the recordings show nothing for the term to explain).
     candidates: Callable | None = None
+    #: The term stays on in every fold (no "term off" choice on the training recordings): for a
+    #: term whose screening points are measured on the recordings themselves, all of them, as
+    #: the registration is. Evidence that only one recording shows (a clamp in one view) cannot
+    #: switch the term on in the folds that hold that recording out; the held-out gains decide,
+    #: and a measured layout that does not explain the held-out recordings scores below zero.
+    always_on: bool = False
+    #: (values, parameter index) → whether that parameter matters at these values (refinement
+    #: leaves the others alone: the position of a clamp that the layout does not have).
+    relevant: Callable | None = None
+    #: (entry, values, simulator) → the term's entry, for specs whose fitted parameters are not
+    #: the term's own (those with no ``targets``).
+    to_term: Callable | None = None
+    #: nlopt's first step in the unit box (a sharp optimum, as the blur's, needs a short one)
+    step: float = 0.15
 
     def entry(self, values) -> dict:
         """The term's ``{"type": ..., params}`` for fitted values (in the spec's units)."""
@@ -106,6 +131,10 @@ class FitSpec:
             for t in p.targets:
                 out[t] = float(v)
         return out
+
+    def values_of(self, named: dict) -> tuple:
+        """Fitted values from a {parameter name: value} mapping (missing: the lower bound)."""
+        return tuple(float(named.get(p.name, p.lo)) for p in self.params)
 
     def draw(self, values) -> int:
         """The scene draw (seed index) of fitted values; 0 for specs without one."""
@@ -138,10 +167,14 @@ FIT_SPECS: dict[str, FitSpec] = {s.term: s for s in (
             ((2000.0,), (7000.0,), (25000.0,)),
             why="room illuminance; the filter transmission and calibration stay at their defaults"),
     FitSpec("defocus",
-            (FitParam("aperture_mm", ("aperture_camera_mm", "aperture_projector_mm"), 0.2, 8.0, log=True),
+            (FitParam("blur_mm", (), 0.05, 3.0, log=True),
              FitParam("focus_mm", ("focus_camera_mm", "focus_projector_mm"), 150.0, 300.0)),
-            ((1.5, 180.0), (3.0, 180.0), (1.5, 260.0), (3.0, 260.0)),
-            why="one aperture and one focus distance shared by cameras and projector"),
+            tuple((b, f) for f in (180.0, 260.0) for b in (0.2, 0.26, 0.33, 0.42, 0.54, 0.7, 0.9)),
+            why="one aperture and one focus distance shared by cameras and projector, fitted as the "
+                "blur (circle of confusion) at the recorded points' median depth and the focus: "
+                "the aperture A = blur · focus / |depth − focus| (A and focus alone trade off "
+                "along a narrow valley)",
+            to_term=lambda entry, values, sim: defocus_apertures(entry, values, sim.depth), step=0.05),
     FitSpec("subsurface",
             (FitParam("mfp_mm", ("mfp_mm",), 0.005, 0.6, log=True),),
             ((0.03,), (0.08,), (0.2,)),
@@ -164,26 +197,37 @@ FIT_SPECS: dict[str, FitSpec] = {s.term: s for s in (
             (FitParam("mark_slope_deg", ("mark_slope_deg",), 0.2, 10.0, log=True),
              FitParam("roughness_spread", ("roughness_spread",), 0.0, 0.6),
              FitParam("draw", (), 0.0, 2.0, integer=True)),
-            ((1.2, 0.15), (3.0, 0.25)),
+            ((1.2, 0.0), (3.0, 0.0), (1.2, 0.15), (3.0, 0.25)),
             {"mark_period_mm": 1.0, "random_direction": 1.0},
             why="slope of the tool marks and the per-face roughness spread; marks 1 mm apart, "
                 "their directions and the roughness factors drawn per face (3 draws searched)"),
     FitSpec("unmodelled_geometry",
-            (FitParam("clamp_count", ("clamp_count",), 0.0, 4.0, integer=True),
+            (FitParam("clamp_count", ("clamp_count",), 1.0, 4.0, integer=True),
              FitParam("clamp_height_mm", ("clamp_height_mm",), 5.0, 60.0),
-             FitParam("draw", (), 0.0, 31.0, integer=True)),
+             FitParam("clamp_start_side", ("clamp_start_side",), 0.0, 3.0, integer=True),
+             *(FitParam(f"clamp_at_{k}", (f"clamp_at_{k}",), 0.0, 1.0) for k in range(1, 5))),
             (),
             {"table": 1.0},
-            why="a table under the part and clamps around it; where they stand is a random draw, "
-                "the layouts screened are those whose clamps best match the recorded points off "
-                "the part (vpp.diagnosis.fixtures)",
-            candidates=lambda sim, spec: layout_candidates(sim, spec)),
+            why="a table under the part and clamps beside it, where the recorded points off the part "
+                "show them (vpp.diagnosis.fixtures measures the layout); the clamp height and places "
+                "are then fitted",
+            candidates=lambda sim, spec: layout_candidates(sim, spec), always_on=True,
+            relevant=lambda values, k: k < 3 or k - 3 < round(values[0])),
     FitSpec("material_mismatch",
             (FitParam("roughness_scale", ("roughness_scale",), 0.4, 2.5, log=True),
              FitParam("base_color_scale", ("base_color_scale",), 0.3, 2.0, log=True)),
             ((0.8, 1.0), (1.25, 1.0), (1.0, 0.7), (1.0, 1.4)),
             why="one factor on every face's roughness and one on its base colour"),
 )}
+
+
+def defocus_apertures(entry: dict, values, depth: float) -> dict:
+    """``entry`` with the apertures whose circle of confusion at ``depth`` mm is ``values[0]`` mm
+    when focused at ``values[1]`` mm (thin lens, :mod:`vpp.simulation.terms.defocus`:
+    c = A |z − z_f| / z_f), within the term's range."""
+    blur, focus = float(values[0]), float(values[1])
+    aperture = min(blur * focus / max(abs(depth - focus), 1e-6), 50.0)
+    return {**entry, "aperture_camera_mm": aperture, "aperture_projector_mm": aperture}
 
 
 def pose_from_registration(entry: dict, gain: float, T_correction: np.ndarray, config) -> dict:
@@ -243,9 +287,23 @@ class Simulator:
     def total(self, entry: dict | None, indices, register: bool = False, draw: int = 0) -> float:
         return float(np.mean([self.discrepancy(entry, i, register, draw)["total"] for i in indices]))
 
+    def term_entry(self, spec: "FitSpec", values) -> dict:
+        """``spec``'s term entry at fitted ``values`` (shared by all recordings)."""
+        entry = spec.entry(values)
+        return entry if spec.to_term is None else spec.to_term(entry, values, self)
+
+    @property
+    def depth(self) -> float:
+        """The median depth (scanner z, mm) of the recorded points on the part, all recordings."""
+        if not hasattr(self, "_depth"):
+            z = [cfg.to_scanner(o.points[~o.off_part])[:, 2] for cfg, o in zip(self.configs, self.recorded)]
+            z = np.concatenate(z) if z else np.zeros(0)
+            self._depth = float(np.median(z)) if len(z) else float(self.scanner.measurement_volume.middle)
+        return self._depth
+
     def entry_for(self, spec: "FitSpec", values, i: int) -> dict:
         """``spec``'s term entry at fitted ``values`` for recording ``i``."""
-        entry = spec.entry(values)
+        entry = self.term_entry(spec, values)
         if spec.per_recording is not None:
             reg = self.recorded[i].registration
             entry = spec.per_recording(entry, values, np.eye(4) if reg is None else reg.T, self.configs[i])
@@ -287,8 +345,8 @@ def screen(sim: Simulator, spec: FitSpec, nominal: list[float]) -> TermResult | 
     table = np.array([nominal] + [[sim.of(spec, g, i)["total"] for i in range(n)] for g in points])
     folds = []
     for train, h in folds_of(n):
-        k = int(np.argmin(table[:, train].mean(axis=1)))
         kk = 1 + int(np.argmin(table[1:, train].mean(axis=1)))  # best non-nominal point
+        k = kk if spec.always_on else int(np.argmin(table[:, train].mean(axis=1)))
         folds.append({"held_out": h, "train": train, "values": points[kk - 1],
                       "start": points[kk - 1], "off": k == 0,
                       "held_out_total": float(table[k, h]), "gain": float(nominal[h] - table[k, h])})
@@ -299,14 +357,19 @@ def screen(sim: Simulator, spec: FitSpec, nominal: list[float]) -> TermResult | 
 
 
 def refine(sim: Simulator, spec: FitSpec, screened: TermResult, nominal: list[float],
-           maxeval: int = 8) -> TermResult:
-    """Stage 2: nlopt from each fold's best grid point on its training recordings."""
+           maxeval: int = 8, min_improvement: float = 0.0) -> TermResult:
+    """Stage 2: nlopt from each fold's best grid point on its training recordings; the fit
+    replaces that point only when it improves the training discrepancy by ``min_improvement``
+    (a move within the comparison's noise is the noise fitted, not the term)."""
     folds = []
     for f in screened.folds:
         values, train_total = fit(sim, spec, f["train"], f["start"], maxeval)
+        start_total = float(np.mean([sim.of(spec, f["start"], i)["total"] for i in f["train"]]))
+        if start_total - train_total < min_improvement:
+            values, train_total = tuple(f["start"]), start_total
         # The fit may only keep the term on when it beats the nominal simulation on training.
         nominal_train = float(np.mean([nominal[i] for i in f["train"]]))
-        off = train_total >= nominal_train
+        off = train_total >= nominal_train and not spec.always_on
         h = f["held_out"]
         held = nominal[h] if off else sim.of(spec, values, h)["total"]
         folds.append({"held_out": h, "train": f["train"], "values": tuple(values), "off": off,
@@ -322,7 +385,8 @@ def fit(sim: Simulator, spec: FitSpec, train: list[int], start, maxeval: int = 8
     """Minimise the mean training discrepancy over the spec's continuous parameters (nlopt)."""
     import nlopt
 
-    free = [k for k, p in enumerate(spec.params) if not p.integer]
+    free = [k for k, p in enumerate(spec.params) if not p.integer
+            and (spec.relevant is None or spec.relevant(start, k))]
     base = list(start)
 
     def total(v) -> float:
@@ -351,7 +415,7 @@ def fit(sim: Simulator, spec: FitSpec, train: list[int], start, maxeval: int = 8
     opt.set_upper_bounds([1.0] * len(free))
     opt.set_min_objective(objective)
     opt.set_maxeval(maxeval)
-    opt.set_initial_step(0.15)
+    opt.set_initial_step(spec.step)
     opt.set_xtol_abs(0.01)
     u0 = [min(max(spec.params[k].to_unit(base[k]), 0.0), 1.0) for k in free]
     try:

@@ -1,20 +1,31 @@
 """Where the fixtures stand: the unmodelled-geometry layouts that the recorded points point at.
 
-The ``unmodelled_geometry`` term places its clamps at random (a seeded draw, not parameters), and
-where they stand decides what they hide and which points they add, so the diagnosis cannot fit
-the term by its parameters alone. The recordings show the fixtures, though: their points lie
-further than 3 mm from the part. Before any simulation, :func:`layout_candidates` therefore builds
-the fixture meshes of many (clamp count, clamp height, draw) triples — only the scene, no
-rendering, a few milliseconds each — and scores each by how well it matches those points:
+The ``unmodelled_geometry`` term places its clamps at random unless its parameters fix them
+(``clamp_start_side``, ``clamp_at_k``), and where they stand decides what they hide and which
+points they add, so the diagnosis measures the layout on the recordings before any simulation:
+the fixtures show as recorded points further than 3 mm from the part.
 
-* recall: the fraction of the recorded off-part points within :data:`NEAR_MM` of a clamp;
-* precision: the fraction of clamp surface that some recording's projector faces inside the
-  measurement volume and that has a recorded off-part point within :data:`NEAR_MM` (surface
-  sampled uniformly by area);
+1. **Measure.** The off-part points above the table's top (z > z₀ + :data:`ABOVE_TABLE_MM`, the
+   part frame's +z up, as the term builds it) that lie beside one side of the part's box
+   (+x, +y, −x, −y; outside it by at most the clamp depth + :data:`NEAR_MM`, and within the side's
+   extent) are that side's clamp points. A side with at least :data:`MIN_SIDE_POINTS` of them has a
+   clamp there: its centre along the side is the middle of the points' 10th and 90th
+   percentiles, its height the 95th percentile of their z above z₀.
+2. **Complete.** The term puts clamp k on side (k₀ + k) mod 4, so every (count, k₀) whose sides
+   include the measured ones is a layout: measured clamps where measured, the others (clamps no
+   recording shows) where they match the points best (step 3, on a grid of places along their
+   side), the height the measured one (the largest).
+3. **Score.** Each layout's clamp meshes (no rendering: the term's own geometry, a millisecond)
+   are matched with the points — recall: the fraction of the off-part points within
+   :data:`NEAR_MM` of a clamp; precision: the fraction of clamp surface that some recording's
+   projector faces inside the measurement volume and that has a recorded point within
+   :data:`NEAR_MM` (surface sampled uniformly by area); the score is their harmonic mean (F1).
 
-score = their harmonic mean (F1). The best :data:`KEEP` layouts become the term's screening grid;
-the fitted re-simulation then decides as for every other term. The table is left out of the
-match (the default anodised-black table returns almost no points).
+The :data:`KEEP` layouts with the fewest clamps, best match first, that explain at least :data:`MIN_RECALL` of the off-part points
+become the term's screening points; the fitted re-simulation then decides as for every other term.
+(Precision is only a ranking: a glossy clamp's walls and the parts of its top that the part
+shadows return no points, and the match does not trace occlusion.) The table is left out of the match
+(the default anodised-black table returns almost no points).
 """
 
 from __future__ import annotations
@@ -23,20 +34,22 @@ import numpy as np
 
 from vpp.simulation.geometry import closest_point_on_triangles
 from vpp.simulation.terms import make_term
-from vpp.simulation.virtual import VirtualScanner
 
-COUNTS = (1, 2, 3, 4)
-HEIGHTS_MM = (10.0, 20.0, 30.0)
-#: Draws (seeds) tried per count and height.
-DRAWS = 32
+MAX_COUNT = 4
 #: A recorded point within this distance of a clamp is explained by it (mm).
 NEAR_MM = 1.5
-#: Layouts kept for simulation.
+#: Clamp points lie at least this far above the table's top (mm): the rest may be the table.
+ABOVE_TABLE_MM = 1.0
+#: Points a side needs to be measured as holding a clamp.
+MIN_SIDE_POINTS = 10
+#: Layouts kept for simulation, and the share of the off-part points they must explain.
 KEEP = 4
+MIN_RECALL = 0.5
 #: Fewer recorded off-part points than this: nothing for fixtures to explain.
 MIN_POINTS = 20
 MAX_POINTS = 3000
 SAMPLES = 600
+HEIGHT_RANGE_MM = (5.0, 60.0)
 
 
 def off_part_points(sim, max_points: int = MAX_POINTS) -> np.ndarray:
@@ -47,22 +60,71 @@ def off_part_points(sim, max_points: int = MAX_POINTS) -> np.ndarray:
     return pts
 
 
-def clamp_triangles(sim, entry: dict, draw: int) -> np.ndarray:
-    """(K, 3, 3) corners of the clamps (table left out) that ``entry`` puts around the part."""
-    vs = VirtualScanner(sim.scanner, terms=[make_term(entry, "<diagnosis>")], seed=sim.seed_of(draw),
-                        scale=sim.scale)
-    scene = vs.build_scene(sim.part, sim.configs[0])
-    part = scene.part
-    tri = np.arange(scene.n_part, part.n_triangles)
-    names = part.face_names
-    keep = np.array([names.get(int(f), "") != "fixture:table" for f in part.face_ids[tri]], bool)
-    return part.corners[tri[keep]]
+def part_box(part) -> tuple[np.ndarray, np.ndarray]:
+    """The axis-aligned box of the part's vertices (the box the term puts its fixtures around)."""
+    v = part.vertices[np.unique(part.triangles)]
+    return v.min(axis=0), v.max(axis=0)
 
 
-def match(sim, corners: np.ndarray, pts: np.ndarray, tree, rng) -> float:
-    """F1 of recall and precision (module docstring) of one layout's clamp triangles."""
+def clamp_triangles(entry: dict, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) corners of the clamps (table left out) that ``entry`` puts around the box."""
+    term = make_term({**entry, "table": 0}, "<diagnosis>")
+    pieces = term.fixtures(lo, hi, np.random.default_rng(0))
+    if not pieces:
+        return np.zeros((0, 3, 3))
+    return np.concatenate([v[t] for _, v, t, _ in pieces])
+
+
+def measure_sides(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray, defaults: dict) -> dict[int, tuple[float, float]]:
+    """Per side holding a clamp (0 +x, 1 +y, 2 −x, 3 −y): (place in the side in [0, 1], height mm)."""
+    gap, depth = defaults["clamp_gap_mm"], defaults["clamp_depth_mm"]
+    z0 = lo[2] - defaults["table_gap_mm"]
+    up = pts[pts[:, 2] > z0 + ABOVE_TABLE_MM]
+    reach = gap + depth + NEAR_MM
+    out = {}
+    for side in range(4):
+        axis = 1 if side in (0, 2) else 0  # the coordinate along the side
+        normal = 1 - axis
+        outside = up[:, normal] - hi[normal] if side in (0, 1) else lo[normal] - up[:, normal]
+        along = up[:, axis]
+        on = (outside > -NEAR_MM) & (outside < reach) & (along > lo[axis] - NEAR_MM) & (along < hi[axis] + NEAR_MM)
+        if np.count_nonzero(on) < MIN_SIDE_POINTS:
+            continue
+        c = 0.5 * (np.percentile(along[on], 10) + np.percentile(along[on], 90))
+        span = hi[axis] - lo[axis]
+        at = float(np.clip((c - lo[axis]) / span, 0.0, 1.0)) if span > 0 else 0.5
+        height = float(np.clip(np.percentile(up[on, 2], 95) - z0, *HEIGHT_RANGE_MM))
+        out[side] = (at, height)
+    return out
+
+
+#: Places tried along its side for a clamp that no recording shows.
+PLACES = np.linspace(0.0, 1.0, 9)
+
+
+def layouts(sides: dict[int, tuple[float, float]]) -> list[dict]:
+    """Every (count, start side) layout that puts a clamp on each measured side (module doc, 2);
+    the places of the clamps on unmeasured sides are None."""
+    if not sides:
+        return []
+    height = max(h for _, h in sides.values())
+    out = []
+    for count in range(len(sides), MAX_COUNT + 1):
+        for start in range(4):
+            chain = [(start + k) % 4 for k in range(count)]
+            if not set(sides) <= set(chain):
+                continue
+            entry = {"clamp_count": float(count), "clamp_height_mm": height, "clamp_start_side": float(start)}
+            for k, s in enumerate(chain):
+                entry[f"clamp_at_{k + 1}"] = sides[s][0] if s in sides else None
+            out.append(entry)
+    return out
+
+
+def match(sim, corners: np.ndarray, pts: np.ndarray, tree, rng) -> tuple[float, float]:
+    """(recall, F1 of recall and precision) of one layout's clamp triangles (module docstring)."""
     if len(corners) == 0:
-        return 0.0
+        return 0.0, 0.0
     n = len(pts)
     a, b, c = (np.repeat(corners[:, k][None], n, axis=0).reshape(-1, 3) for k in range(3))
     p = np.repeat(pts, len(corners), axis=0)
@@ -85,28 +147,37 @@ def match(sim, corners: np.ndarray, pts: np.ndarray, tree, rng) -> float:
         inside = sim.scanner.measurement_volume.contains(cfg.to_scanner(s), scale=1.0)
         seen |= facing & inside
     if not seen.any():
-        return 0.0
+        return recall, 0.0
     near = np.isfinite(tree.query(s[seen], k=1, distance_upper_bound=NEAR_MM)[0])
     precision = float(np.mean(near))
-    return 0.0 if recall + precision == 0 else 2 * recall * precision / (recall + precision)
+    return recall, 0.0 if recall + precision == 0 else 2 * recall * precision / (recall + precision)
 
 
 def layout_candidates(sim, spec, keep: int = KEEP) -> list[tuple]:
-    """The ``keep`` best (count, height, draw) values of ``spec`` (unmodelled_geometry) by their
-    match with the recorded off-part points; [] when the recordings show too few such points."""
+    """The ``keep`` best layouts as values of ``spec`` (unmodelled_geometry) by their match with
+    the recorded off-part points; [] when the recordings show too few such points or no layout
+    matches them."""
     from scipy.spatial import cKDTree
 
     pts = off_part_points(sim)
     if len(pts) < MIN_POINTS:
         return []
+    term_defaults = make_term({"type": spec.term}, "<diagnosis>").params
+    defaults = {**term_defaults, **spec.fixed}
+    lo, hi = part_box(sim.part)
     tree = cKDTree(pts)
-    rng = np.random.default_rng(0)
     scored = []
-    for count in COUNTS:
-        for height in HEIGHTS_MM:
-            for draw in range(DRAWS):
-                values = (float(count), height, float(draw))
-                corners = clamp_triangles(sim, spec.entry(values), draw)
-                scored.append((match(sim, corners, pts, tree, rng), values))
-    scored.sort(key=lambda sv: -sv[0])
-    return [v for _, v in scored[:keep]]
+    for layout in layouts(measure_sides(pts, lo, hi, defaults)):
+
+        def score(lay: dict) -> tuple[float, float]:
+            chosen = {k: (0.5 if v is None else v) for k, v in lay.items()}
+            return match(sim, clamp_triangles({"type": spec.term, **spec.fixed, **chosen}, lo, hi), pts, tree,
+                         np.random.default_rng(0))
+
+        for key in [k for k, v in layout.items() if v is None]:  # unmeasured clamps, one at a time
+            layout[key] = max(PLACES, key=lambda at: score({**layout, key: float(at)})[1])
+        recall, f1 = score(layout)
+        if recall >= MIN_RECALL:
+            scored.append((layout["clamp_count"], -f1, spec.values_of(layout)))
+    scored.sort(key=lambda s: s[:2])
+    return [v for *_, v in scored[:keep]]

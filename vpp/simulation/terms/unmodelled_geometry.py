@@ -17,6 +17,9 @@ frame (the part frame's +z is taken as "up"):
   ``clamp_gap_mm`` to that side. Clamp k sits on side (k₀ + k) mod 4 (+x, +y, −x, −y), k₀ drawn
   per scan, so the clamps spread over the sides; along its side a clamp sits at a uniformly drawn
   position within its share (1/m of the side, m clamps on that side), kept inside the side.
+  ``clamp_start_side`` ≥ 0 fixes k₀ and ``clamp_at_k`` ≥ 0 fixes clamp k's position as that
+  fraction of its share: a layout measured on the real fixture (or fitted by ``vpp diagnose``)
+  instead of a drawn one.
 
 Integer parameters are rounded to the nearest integer. Materials are preset indices in the
 order matte_white (0), aluminium_milled (1), aluminium_polished (2), steel_ground (3),
@@ -35,10 +38,15 @@ clamp_width_mm   mm     15       1 – 200   clamp extent along the side it touc
 clamp_depth_mm   mm     10       1 – 200   clamp extent outwards from that side
 clamp_gap_mm     mm     0.01     0 – 10    gap between the clamp and the part's box side
 clamp_material   index  3        0 – 4     preset of the clamps (default steel_ground)
+clamp_start_side index  −1       −1 – 3    side of clamp 1 (0 +x, 1 +y, 2 −x, 3 −y); −1 drawn
+clamp_at_k       1      −1       −1 – 1    k = 1 … 8: clamp k's place in its share; −1 drawn
 ===============  =====  =======  ========  =================================================
 
+(the places are the parameters ``clamp_at_1``, ``clamp_at_2``, ``clamp_at_3``, ``clamp_at_4``, ``clamp_at_5``, ``clamp_at_6``, ``clamp_at_7``, ``clamp_at_8``)
+
 Randomness: the start side and the positions along the sides come from the scan's ``rng`` (one
-draw seeds this term's own generator).
+draw seeds this term's own generator), except those that the parameters fix; the draws are made
+either way, so fixing one leaves the others as they were.
 """
 
 from __future__ import annotations
@@ -92,6 +100,10 @@ class UnmodelledGeometry(Term):
         "clamp_depth_mm": Param("mm", 10.0, 1.0, 200.0, "clamp extent outwards from that side"),
         "clamp_gap_mm": Param("mm", 0.01, 0.0, 10.0, "gap between a clamp and the part's box side"),
         "clamp_material": Param("index", 3.0, 0.0, 4.0, "preset index of the clamps (3: steel_ground)"),
+        "clamp_start_side": Param("index", -1.0, -1.0, 3.0,
+                                  "side of clamp 1 (0 +x, 1 +y, 2 -x, 3 -y); -1: drawn per scan"),
+        **{f"clamp_at_{k}": Param("1", -1.0, -1.0, 1.0, f"clamp {k}'s place in its share of its side; "
+                                  "-1: drawn per scan") for k in range(1, MAX_CLAMPS + 1)},
     }
 
     def fixtures(self, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator):
@@ -99,6 +111,12 @@ class UnmodelledGeometry(Term):
         own = np.random.default_rng(rng.integers(0, 2 ** 63))
         start = int(own.integers(4))
         u = own.random(MAX_CLAMPS)
+        if round(self.clamp_start_side) >= 0:
+            start = int(round(self.clamp_start_side))
+        for k in range(MAX_CLAMPS):
+            at = getattr(self, f"clamp_at_{k + 1}")
+            if at >= 0:
+                u[k] = at
         z0 = lo[2] - self.table_gap_mm
         out = []
         if round(self.table) == 1:
