@@ -5,7 +5,7 @@ import pytest
 
 from conftest import EXAMPLES, assert_close
 from scenes import small_scanner
-from vpp.coverage.label import covered_triangles, label_recording
+from vpp.coverage.label import covered_triangles, covered_triangles_sets, label_recording
 from vpp.coverage.register import _rodrigues, icp
 from vpp.errors import RecordingError
 from vpp.simulation.config import ScanConfig
@@ -49,6 +49,10 @@ def test_covered_triangles_equal_brute_force(stair, rng):
     mask = rng.random(stair.n_triangles) < 0.5
     assert np.array_equal(covered_triangles(stair, pts, 0.3, mask=mask), want & mask)
     assert np.array_equal(covered_triangles(stair, pts, 0.3, chunk=37), want)   # chunked alike
+    # several sets at once (the exposures of one pose): each as on its own, an empty one empty
+    sets = covered_triangles_sets(stair, [pts[:120], np.zeros((0, 3)), pts], 0.3)
+    assert np.array_equal(sets[2], want) and not sets[1].any()
+    assert np.array_equal(sets[0], covered_triangles(stair, pts[:120], 0.3)) and 0 < sets[0].sum() < want.sum()
 
 
 def test_icp_recovers_a_known_pose_error(stair, rng):

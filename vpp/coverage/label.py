@@ -21,37 +21,51 @@ def covered_triangles(part: Part, points: np.ndarray, eps_mm: float = EPS_D_MM,
     """(T,) bool: triangles with at least one of ``points`` (N, 3, part frame) within ``eps_mm``.
 
     ``mask`` (T,) bool restricts the test to those triangles (the others come out False): callers
-    that keep only theoretically visible ones save most of the work. Candidates: (triangle, point)
-    pairs whose barycentre-to-point distance is at most eps + the triangle's largest
-    barycentre-to-corner distance, from two k-d trees (``sparse_distance_matrix``, no Python
-    lists), then the exact point-to-triangle distance.
+    that keep only theoretically visible ones save most of the work. Exact, in two steps: the
+    nearest point to each triangle's barycentre decides most triangles at once (within eps of the
+    barycentre: covered; further than eps + the triangle's largest barycentre-to-corner distance
+    r: not); for the others, the (triangle, point) pairs within eps + r from two k-d trees
+    (``sparse_distance_matrix``) get the exact point-to-triangle distance.
     """
+    return covered_triangles_sets(part, [points], eps_mm, chunk, mask)[0]
+
+
+def covered_triangles_sets(part: Part, point_sets, eps_mm: float = EPS_D_MM, chunk: int = 100_000,
+                           mask: np.ndarray | None = None) -> list[np.ndarray]:
+    """:func:`covered_triangles` of each of several point sets (the scans of one pose at several
+    exposures, say); the triangles' geometry is gathered once."""
     from scipy.spatial import cKDTree
 
-    out = np.zeros(part.n_triangles, bool)
-    pts = np.asarray(points, float)
-    if len(pts) == 0:
-        return out
+    sets = [np.asarray(p, float).reshape(-1, 3) for p in point_sets]
+    out = np.zeros((len(sets), part.n_triangles), bool)
     tris = np.arange(part.n_triangles) if mask is None else np.flatnonzero(mask)
     if len(tris) == 0:
-        return out
-    points_tree = cKDTree(pts)
+        return list(out)
     for s in range(0, len(tris), chunk):
         t = tris[s:s + chunk]
         corners = part.corners[t]
         centres = part.barycentres[t]
         reach = np.sqrt(((corners - centres[:, None]) ** 2).sum(axis=2).max(axis=1))
-        pairs = cKDTree(centres).sparse_distance_matrix(points_tree, eps_mm + reach.max(), output_type="ndarray")
-        i, j = pairs["i"], pairs["j"]
-        keep = pairs["v"] <= eps_mm + reach[i]
-        i, j = i[keep], j[keep]
-        if len(i) == 0:
-            continue
-        q = closest_point_on_triangles(pts[j], corners[i, 0], corners[i, 1], corners[i, 2])
-        d = q - pts[j]
-        hit = np.einsum("ij,ij->i", d, d) <= eps_mm ** 2
-        out[t[i[hit]]] = True
-    return out
+        for k, pts in enumerate(sets):
+            if len(pts) == 0:
+                continue
+            tree = cKDTree(pts)
+            d, _ = tree.query(centres, k=1, distance_upper_bound=eps_mm + reach.max())
+            out[k, t[d <= eps_mm]] = True
+            unsure = np.flatnonzero((d > eps_mm) & (d <= eps_mm + reach))
+            if len(unsure) == 0:
+                continue
+            pairs = cKDTree(centres[unsure]).sparse_distance_matrix(tree, eps_mm + reach[unsure].max(),
+                                                                     output_type="ndarray")
+            i, j = unsure[pairs["i"]], pairs["j"]
+            keep = pairs["v"] <= eps_mm + reach[i]
+            i, j = i[keep], j[keep]
+            if len(i) == 0:
+                continue
+            q = closest_point_on_triangles(pts[j], corners[i, 0], corners[i, 1], corners[i, 2])
+            dq = q - pts[j]
+            out[k, t[i[np.einsum("ij,ij->i", dq, dq) <= eps_mm ** 2]]] = True
+    return list(out)
 
 
 def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, register: bool = True,

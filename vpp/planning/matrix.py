@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 from scipy import sparse
 
-from vpp.coverage.label import covered_triangles
+from vpp.coverage.label import covered_triangles_sets
 from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
 from vpp.simulation.part import Part
@@ -61,7 +61,7 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
                 covs = [np.zeros(part.n_triangles, bool)] * len(members)
             else:
                 scans = vs.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
-                covs = [covered_triangles(part, cfg.to_part(s.points), mask=vis & roi_mask) for s in scans]
+                covs = covered_triangles_sets(part, [cfg.to_part(s.points) for s in scans], mask=vis & roi_mask)
         elif not (vis & roi_mask).any():
             covs = [np.zeros(part.n_triangles, bool)] * len(members)
         elif hasattr(predictor, "exposures"):  # one trace for all exposures of the view
