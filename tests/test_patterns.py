@@ -110,6 +110,24 @@ def test_rounded_images_decode_to_pixel_index(axis):
     assert np.abs(decoded.column[inside] - expected[inside]).max() < 0.05
 
 
+def test_dark_pixels_are_left_out_of_decoding_without_changing_it():
+    """Pixels whose fringe images stay below half the modulation threshold cannot decode
+    (B ≤ 2 max I); decode() skips them, and every other pixel decodes as on its own."""
+    spec = SPECS["C1280"]
+    rng = np.random.default_rng(4)
+    images = pattern_images(spec, spec.columns, 2, axis="x").reshape(14, -1).astype(float)
+    scale = rng.choice([0.005, 0.012, 0.05, 0.3, 1.0], size=images.shape[1])   # dark, dim and lit pixels
+    dimmed = np.rint(images * scale + rng.normal(scale=0.7, size=images.shape)).clip(0, 255)
+    whole = decode(dimmed, spec, min_modulation_dn=10)
+    dark = dimmed[:13].max(axis=0) < 5
+    assert dark.sum() > 500 and (~dark).sum() > 500
+    assert not whole.valid[dark].any() and np.isnan(whole.column[dark]).all()
+    one_by_one = decode(dimmed[:, ~dark], spec, min_modulation_dn=10)   # no dark pixel among them
+    assert np.array_equal(whole.valid[~dark], one_by_one.valid) and one_by_one.valid.sum() > 500
+    assert np.array_equal(whole.column[~dark], one_by_one.column, equal_nan=True)
+    assert np.array_equal(whole.modulation[~dark], one_by_one.modulation)
+
+
 def test_pattern_images_reject_wrong_extent():
     with pytest.raises(ValueError, match="columns = 1280"):
         pattern_images(SPECS["C1280"], 1024, 800)

@@ -189,7 +189,9 @@ def decode(images, spec: FringeSpec, min_modulation_dn: float, saturation_dn: fl
         saturation_dn: the value at which the sensor saturates, DN (255 for 8 bits).
 
     Returns:
-        A :class:`Decoded` with arrays of shape ``S``.
+        A :class:`Decoded` with arrays of shape ``S``. A pixel whose fringe images all stay below
+        ``min_modulation_dn / 2`` cannot reach the threshold (B ≤ 2 max I) and is not decoded:
+        invalid, with NaN column, phase and modulation.
     """
     images = np.asarray(images)
     if images.ndim < 1 or images.shape[0] != spec.n_patterns + 1:
@@ -199,21 +201,31 @@ def decode(images, spec: FringeSpec, min_modulation_dn: float, saturation_dn: fl
         )
     fringe = images[: spec.n_patterns]
     saturated = np.any(fringe >= saturation_dn, axis=0)
-    results = [wrapped_phase(fringe[sl], d) for sl, d in zip(spec.slices, spec.shifts)]
+    # B = (2/N)|Σ I_i e^{iδ_i}| ≤ 2 max_i I_i: a pixel whose fringe images all stay below half the
+    # threshold cannot decode (a dark pixel, most of a scan's background); it is left out.
+    lit = np.max(fringe, axis=0) >= 0.5 * min_modulation_dn if min_modulation_dn > 0 else None
+    if lit is not None and lit.all():
+        lit = None
+    sub = fringe if lit is None else fringe[:, lit]
+    results = [wrapped_phase(sub[sl], d) for sl, d in zip(spec.slices, spec.shifts)]
     phases = np.stack([p for p, _ in results])
     modulations = np.stack([b for _, b in results])
     phi123, column = unwrap_heterodyne(phases, spec)
     # NaN modulation or column compares False, so such pixels come out invalid.
     valid = (
         np.all(modulations >= min_modulation_dn, axis=0)
-        & ~saturated
+        & ~(saturated if lit is None else saturated[lit])
         & (column >= BORDER_PX - 0.5)
         & (column <= spec.columns - 0.5 - BORDER_PX)
     )
-    return Decoded(
-        column=np.where(valid, column, np.nan),
-        phi123=phi123,
-        modulation=modulations.min(axis=0),
-        saturated=saturated,
-        valid=valid,
-    )
+    column = np.where(valid, column, np.nan)
+    modulation = modulations.min(axis=0)
+    if lit is not None:
+        full = [np.full(lit.shape, np.nan) for _ in range(3)]
+        for out, v in zip(full, (column, phi123, modulation)):
+            out[lit] = v
+        column, phi123, modulation = full
+        ok = np.zeros(lit.shape, bool)
+        ok[lit] = valid
+        valid = ok
+    return Decoded(column=column, phi123=phi123, modulation=modulation, saturated=saturated, valid=valid)
