@@ -223,3 +223,33 @@ def test_reported_bound_never_exceeds_the_optimum(rng, monkeypatch):
         monkeypatch.setattr(S, "PRESOLVE_MAX_NNZ", 0)           # the no-presolve path, same optimum
         assert len(solve(A, areas, groups, time_limit=10).chosen) == best, trial
         monkeypatch.undo()
+
+
+def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypatch):
+    """Large models are solved on a core of the candidates (greedy ∪ each step's runners-up):
+    always feasible for the whole problem, never worse than greedy, and optimal when it says so."""
+    import vpp.planning.setcover as S
+
+    monkeypatch.setattr(S, "CORE_MIN_NNZ", 0)
+    monkeypatch.setattr(S, "CORE_PER_STEP", 2)
+    used_core = 0
+    for trial in range(30):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
+        best = len(brute_force(A, areas, groups))
+        r = solve(A, areas, groups, time_limit=10)
+        assert r.feasible and satisfied(A, areas, groups, r.chosen, r.unmet), trial
+        assert best <= len(r.chosen) <= r.greedy_size, trial
+        assert r.bound <= best + 1e-9, trial
+        if r.status == "optimal":
+            assert len(r.chosen) == best, trial
+        used_core += r.status == "core_optimal"
+    assert used_core > 0                     # the core path ran (and did not meet the bound)
+    # the classic trap, with small sets beside it that the core leaves out: the two 7-sets are
+    # runners-up of the greedy's first step, so the core finds the optimum that greedy misses
+    sets = [range(0, 7), range(7, 14), [0, 1, 2, 3, 7, 8, 9, 10], [4, 5, 11, 12], [6, 13], [0], [1], [13]]
+    A = np.zeros((len(sets), 14), bool)
+    for j, s in enumerate(sets):
+        A[j, list(s)] = True
+    monkeypatch.setattr(S, "CORE_PER_STEP", 3)
+    r = solve(A, np.ones(14), [(np.arange(14), 1.0)])
+    assert sorted(r.chosen) == [0, 1] and r.greedy_size == 3 and r.status == "optimal"  # meets the area bound

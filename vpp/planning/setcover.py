@@ -42,6 +42,17 @@ every requirement met. Candidates whose coverage rows repeat another's are dropp
 (all but the cheapest, or the k cheapest under redundancy k). The better of its
 incumbent and the greedy solution is returned, with HiGHS's dual bound and gap.
 
+**Core.** On large models (more than :data:`CORE_MIN_NNZ` candidate–element non-zeros: a
+simulated matrix of a 158k-triangle ROI has noisy coverage edges that leave ~10⁵ elements, on
+which HiGHS finds neither a solution nor a bound in a minute) the ILP is solved on a *core* of
+the candidates, as large set-covering codes do: the greedy solution and the
+:data:`CORE_PER_STEP` best-scoring candidates of each greedy step. Restricted to the core, the
+elements merge by their coverage over the core alone, so the model shrinks by orders of
+magnitude. The answer is feasible for the whole problem (the coverage is recomputed on all
+candidates' elements), at most the greedy size, optimal among the core (``core_optimal``), and
+provably optimal when it meets the whole problem's area bound, which is what is reported as the
+bound (HiGHS's bound holds for the core only).
+
 **Redundancy.** With ``redundancy`` k > 1 a triangle counts as covered only when k chosen poses
 cover it (or, where fewer than k candidates can, all of those): the link becomes
 k_e · y_e ≤ Σ_{j covers e} x_j with k_e = min(k, number of candidates covering e), and the y_e
@@ -75,6 +86,10 @@ REQ_TOL = 1e-9
 TIE_BREAK_TOTAL = 0.1
 #: Link non-zeros above which HiGHS runs without presolve, so that its time limit holds.
 PRESOLVE_MAX_NNZ = 4_000_000
+#: Link non-zeros above which the ILP is solved on a core of the candidates (see the module
+#: docstring), and the candidates that each greedy step adds to the core.
+CORE_MIN_NNZ = 4_000_000
+CORE_PER_STEP = 8
 
 
 @dataclass(frozen=True)
@@ -84,10 +99,11 @@ class CoverResult:
     Attributes:
         chosen: candidate indices, in scanning order (nearest-neighbour tour improved by 2-opt
             over ``positions`` when given; otherwise ascending).
-        status: ``"optimal"`` (HiGHS proved it), ``"time_limit"`` (HiGHS's incumbent at the
-            limit, gap > 0 possible), ``"greedy"`` (HiGHS had nothing better than the greedy
-            solution in time), or ``"empty"`` (no group is both required and satisfiable:
-            nothing to choose).
+        status: ``"optimal"`` (HiGHS proved it, or the count meets the area bound),
+            ``"core_optimal"`` (optimal among the core's candidates, large models),
+            ``"time_limit"`` (HiGHS's incumbent at the limit, gap > 0 possible), ``"greedy"``
+            (HiGHS had nothing better than the greedy solution in time), or ``"empty"`` (no group
+            is both required and satisfiable: nothing to choose).
         objective: Σ x_j + ε Σ cost'_j x_j of ``chosen`` (= the number of poses when no cost).
         bound: HiGHS's dual bound on that objective (a lower bound on any plan).
         gap: (objective − bound) / objective, 0 when proved optimal or empty.
@@ -246,13 +262,15 @@ def _covered_by(model: _Model, chosen) -> np.ndarray:
     return _count(model, chosen) >= model.need
 
 
-def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
+def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = None) -> list[int]:
     """Greedy cover of the active groups, then reverse deletion of redundant poses.
 
     Each step takes the candidate with the largest Σ_g min(gain_g, deficit_g) / required_g
     (gain capped at what the group still needs, and normalised so that a small face counts as
     much as a large one); ties go to the lower cost, then the lower index. With redundancy an
     element's gain is its area / k_e for each pose it still lacks (progress towards k_e).
+    ``runners_up``, when given, receives the :data:`CORE_PER_STEP` best-scoring candidates of
+    every step (the core of :func:`solve`).
     """
     B = model.B.tocsr().astype(float)
     act = np.flatnonzero(model.active)
@@ -276,6 +294,9 @@ def _greedy(model: _Model, cost: np.ndarray | None) -> list[int]:
         j = int(np.argmax(score - tie))
         if score[j] <= 0:                                   # cannot happen for active groups
             break
+        if runners_up is not None:
+            top = np.argsort(-(score - tie), kind="stable")[:CORE_PER_STEP]
+            runners_up.update(int(k) for k in top if score[k] > 0)
         chosen.append(j)
         count += (np.asarray(B[j].todense()).ravel() > 0)
     # reverse deletion: drop poses that the others make redundant (costliest first)
@@ -349,7 +370,7 @@ def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: 
 
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
-          merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1) -> CoverResult:
+          merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -363,6 +384,8 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         merge: merge triangles by coverage signature (turn off only to check the reduction).
         mip_rel_gap: HiGHS's relative gap at which it stops.
         redundancy: poses that must cover each counted triangle (see the module docstring).
+        use_core: solve models of more than :data:`CORE_MIN_NNZ` non-zeros on a core of the
+            candidates (module docstring); False: always the whole model.
     """
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
@@ -385,9 +408,13 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if not model.active.any():
         greedy_len = 0
         return finish([], "empty", 0.0)
-    greedy = _greedy(model, cost)
+    core: set[int] = set()
+    greedy = _greedy(model, cost, core)
     greedy_len = len(greedy)
     greedy_obj = float(c_x[greedy].sum())
+    if use_core and model.B.nnz > CORE_MIN_NNZ and len(core | set(greedy)) < n_c:
+        return _solve_core(A, areas, groups, model, sorted(core | set(greedy)), greedy, c_x, time_limit,
+                           mip_rel_gap, redundancy, finish, t0)
 
     # restrict to the elements the active groups use and the candidates that cover any of them
     act = np.flatnonzero(model.active)
@@ -403,10 +430,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     need = sp.hstack([sp.csr_matrix((len(act), n_x)), W], format="csr")     # W y ≥ req
     constraints = [LinearConstraint(link, -np.inf, 0.0),
                    LinearConstraint(need, model.required[act], np.inf)]
+    # Only plans with fewer poses than greedy's are searched: HiGHS stops as soon as it finds one
+    # or proves there is none (then greedy is optimal), instead of running to its time limit to
+    # match an incumbent it was never given.
+    constraints.append(LinearConstraint(sp.csr_matrix(np.concatenate([np.ones(n_x), np.zeros(n_y)])[None]),
+                                        -np.inf, greedy_len - 1))
     # The objective is the pose count alone, integral, which HiGHS detects and uses to prune
     # (a node whose bound exceeds incumbent − 1 is closed); the cost tie-break is applied after
-    # (:func:`_cheaper_swaps`). A cardinality cut at the greedy size was tried and removed: on a
-    # 158k-triangle ROI it tripled presolve and starved HiGHS's own heuristics.
+    # (:func:`_cheaper_swaps`). (A cut at the greedy size itself, Σx ≤ greedy, tripled presolve on
+    # the whole 158k-triangle model, which the core now replaces; the strict cut below turns
+    # "prove greedy optimal" into an infeasibility proof: 31 s → 5.5 s on that core.)
     c = np.concatenate([np.ones(n_x), np.zeros(n_y)])
     # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
     # y_e = count / k_e would credit a partly covered element, so those y are binary
@@ -418,9 +451,12 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if Bt.nnz > PRESOLVE_MAX_NNZ:
         options["presolve"] = False
     res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0), options=options)
+    if res.status == 2:                                     # no plan beats greedy: it is optimal
+        return finish(_cheaper_swaps(model, greedy, c_x), "optimal", float(greedy_len))
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
-    bound = max(bound, _area_bound(model, Bt, W, act))
+    # HiGHS's bound holds for plans under the cut; the greedy plan itself caps the optimum
+    bound = min(max(bound, _area_bound(model, Bt, W, act)), float(greedy_len))
     if res.status == 0 and res.x is not None:
         bound = max(bound, float(np.round(res.fun)))       # proved optimal count
     if res.x is not None:
@@ -430,6 +466,30 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             if len(x_chosen) < greedy_len or c_x[x_chosen].sum() <= greedy_obj + 1e-12:
                 return finish(x_chosen, "optimal" if res.status == 0 else "time_limit", bound)
     # no incumbent in time (or one that fails the exact check, which would be a numerical slip)
+    return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
+
+
+def _solve_core(A, areas, groups, model: _Model, core: list[int], greedy: list[int], c_x: np.ndarray,
+                time_limit: float, mip_rel_gap: float, redundancy: int, finish, t0: float) -> CoverResult:
+    """The exact ILP restricted to the ``core`` candidates (the greedy solution among them), its
+    elements merged by their coverage over the core alone; the answer is feasible for the whole
+    problem, optimal among the core's candidates when HiGHS proves it ("core_optimal"), and
+    optimal outright when it meets the whole problem's area bound."""
+    core = np.asarray(core, np.int64)
+    sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
+                time_limit=max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap=mip_rel_gap,
+                redundancy=redundancy, use_core=False)
+    act = np.flatnonzero(model.active)
+    used = np.flatnonzero(np.asarray(abs(model.W[act]).sum(axis=0)).ravel() > 0)
+    Bt = model.B[:, used].T.tocsr().astype(float)
+    bound = _area_bound(model, Bt, model.W[act][:, used], act)
+    chosen = [int(core[j]) for j in sub.chosen]
+    if sub.feasible and _feasible(model, _covered_by(model, chosen)) and \
+            (len(chosen) < len(greedy) or c_x[chosen].sum() <= c_x[greedy].sum() + 1e-12):
+        chosen = _cheaper_swaps(model, chosen, c_x)
+        status = "optimal" if len(chosen) <= bound + 1e-9 else \
+            "core_optimal" if sub.status == "optimal" else "time_limit" if sub.status == "time_limit" else "greedy"
+        return finish(chosen, status, bound)
     return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
 
 
