@@ -230,7 +230,7 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
     always feasible for the whole problem, never worse than greedy, and optimal when it says so."""
     import vpp.planning.setcover as S
 
-    monkeypatch.setattr(S, "CORE_MIN_NNZ", 0)
+    monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)
     monkeypatch.setattr(S, "CORE_PER_STEP", 2)
     used_core = 0
     for trial in range(30):

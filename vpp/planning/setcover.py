@@ -42,9 +42,9 @@ every requirement met. Candidates whose coverage rows repeat another's are dropp
 (all but the cheapest, or the k cheapest under redundancy k). The better of its
 incumbent and the greedy solution is returned, with HiGHS's dual bound and gap.
 
-**Core.** On large models (more than :data:`CORE_MIN_NNZ` candidate–element non-zeros: a
-simulated matrix of a 158k-triangle ROI has noisy coverage edges that leave ~10⁵ elements, on
-which HiGHS finds neither a solution nor a bound in a minute) the ILP is solved on a *core* of
+**Core.** On large models (more than :data:`CORE_MIN_ELEMENTS` merged elements: a simulated
+matrix of a 158k-triangle ROI has noisy coverage edges that leave ~10⁵ elements, on which HiGHS
+finds neither a solution nor a bound in a minute) the ILP is solved on a *core* of
 the candidates, as large set-covering codes do: the greedy solution and the
 :data:`CORE_PER_STEP` best-scoring candidates of each greedy step. Restricted to the core, the
 elements merge by their coverage over the core alone, so the model shrinks by orders of
@@ -86,9 +86,11 @@ REQ_TOL = 1e-9
 TIE_BREAK_TOTAL = 0.1
 #: Link non-zeros above which HiGHS runs without presolve, so that its time limit holds.
 PRESOLVE_MAX_NNZ = 4_000_000
-#: Link non-zeros above which the ILP is solved on a core of the candidates (see the module
-#: docstring), and the candidates that each greedy step adds to the core.
-CORE_MIN_NNZ = 4_000_000
+#: Merged elements above which the ILP is solved on a core of the candidates (see the module
+#: docstring), and the candidates that each greedy step adds to the core. (A FOV-only matrix of
+#: the 158k-triangle cylinder ROI merges to 20k elements, which HiGHS solves to optimality in
+#: 14 s; the simulated one to 134k, on which it finds nothing in a minute.)
+CORE_MIN_ELEMENTS = 50_000
 CORE_PER_STEP = 8
 
 
@@ -384,7 +386,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         merge: merge triangles by coverage signature (turn off only to check the reduction).
         mip_rel_gap: HiGHS's relative gap at which it stops.
         redundancy: poses that must cover each counted triangle (see the module docstring).
-        use_core: solve models of more than :data:`CORE_MIN_NNZ` non-zeros on a core of the
+        use_core: solve models of more than :data:`CORE_MIN_ELEMENTS` elements on a core of the
             candidates (module docstring); False: always the whole model.
     """
     t0 = time.perf_counter()
@@ -412,7 +414,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     greedy = _greedy(model, cost, core)
     greedy_len = len(greedy)
     greedy_obj = float(c_x[greedy].sum())
-    if use_core and model.B.nnz > CORE_MIN_NNZ and len(core | set(greedy)) < n_c:
+    if use_core and model.B.shape[1] > CORE_MIN_ELEMENTS and len(core | set(greedy)) < n_c:
         return _solve_core(A, areas, groups, model, sorted(core | set(greedy)), greedy, c_x, time_limit,
                            mip_rel_gap, redundancy, finish, t0)
 
