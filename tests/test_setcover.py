@@ -230,7 +230,8 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
     always feasible for the whole problem, never worse than greedy, and optimal when it says so."""
     import vpp.planning.setcover as S
 
-    monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)
+    monkeypatch.setattr(S, "CORE_FIRST_ELEMENTS", 0)
+    monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)      # the core's plan is the answer
     monkeypatch.setattr(S, "CORE_PER_STEP", 2)
     used_core = 0
     for trial in range(30):
@@ -244,6 +245,12 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
             assert len(r.chosen) == best, trial
         used_core += r.status == "core_optimal"
     assert used_core > 0                     # the core path ran (and did not meet the bound)
+    # core first, then the whole model below the core's plan: optimal again
+    monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 10 ** 9)
+    for trial in range(15):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
+        r = solve(A, areas, groups, time_limit=10)
+        assert len(r.chosen) == len(brute_force(A, areas, groups)) and r.status in ("optimal", "empty"), trial
     # the classic trap, with small sets beside it that the core leaves out: the two 7-sets are
     # runners-up of the greedy's first step, so the core finds the optimum that greedy misses
     sets = [range(0, 7), range(7, 14), [0, 1, 2, 3, 7, 8, 9, 10], [4, 5, 11, 12], [6, 13], [0], [1], [13]]

@@ -39,19 +39,24 @@ poses removed) gives an upper bound; then ``scipy.optimize.milp`` (HiGHS branch 
 the pose count alone (an integral objective, which HiGHS uses to prune) under a time limit, and
 the tie-break cost is applied afterwards by swapping chosen poses for cheaper ones that keep
 every requirement met. Candidates whose coverage rows repeat another's are dropped from the ILP
-(all but the cheapest, or the k cheapest under redundancy k). The better of its
-incumbent and the greedy solution is returned, with HiGHS's dual bound and gap.
+(all but the cheapest, or the k cheapest under redundancy k). The best plan found is returned,
+with a lower bound (HiGHS's dual bound or the area bound, whichever is higher) and the gap.
 
-**Core.** On large models (more than :data:`CORE_MIN_ELEMENTS` merged elements: a simulated
-matrix of a 158k-triangle ROI has noisy coverage edges that leave ~10⁵ elements, on which HiGHS
-finds neither a solution nor a bound in a minute) the ILP is solved on a *core* of
-the candidates, as large set-covering codes do: the greedy solution and the
+**Core.** On models of more than :data:`CORE_FIRST_ELEMENTS` merged elements the ILP is first
+solved on a *core* of the candidates, as large set-covering codes do: the greedy solution and the
 :data:`CORE_PER_STEP` best-scoring candidates of each greedy step. Restricted to the core, the
 elements merge by their coverage over the core alone, so the model shrinks by orders of
-magnitude. The answer is feasible for the whole problem (the coverage is recomputed on all
-candidates' elements), at most the greedy size, optimal among the core (``core_optimal``), and
-provably optimal when it meets the whole problem's area bound, which is what is reported as the
-bound (HiGHS's bound holds for the core only).
+magnitude. The core's plan is feasible for the whole problem (its coverage is checked on all
+elements), at most the greedy size, and optimal among the core (``core_optimal``). On models of
+at most :data:`CORE_MIN_ELEMENTS` elements the whole model is then searched for a plan with
+fewer poses than that; above it (a simulated matrix of a 158k-triangle ROI: noisy coverage
+edges leave ~10⁵ elements, on which HiGHS finds neither a plan nor a bound in a minute) the
+core's plan is the answer. The bound reported is then the area bound of the whole problem
+(HiGHS's holds for the core only); a plan that meets it is ``optimal``.
+
+**Searching below the incumbent.** The whole model's ILP carries the cut Σ x_j ≤ (best plan
+known) − 1: HiGHS stops as soon as it finds a smaller plan or proves there is none, in which case
+the plan known is optimal.
 
 **Redundancy.** With ``redundancy`` k > 1 a triangle counts as covered only when k chosen poses
 cover it (or, where fewer than k candidates can, all of those): the link becomes
@@ -91,6 +96,8 @@ PRESOLVE_MAX_NNZ = 4_000_000
 #: the 158k-triangle cylinder ROI merges to 20k elements, which HiGHS solves to optimality in
 #: 14 s; the simulated one to 134k, on which it finds nothing in a minute.)
 CORE_MIN_ELEMENTS = 50_000
+#: Merged elements above which the core is solved first, its plan the whole model's incumbent.
+CORE_FIRST_ELEMENTS = 5_000
 CORE_PER_STEP = 8
 
 
@@ -413,35 +420,47 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     core: set[int] = set()
     greedy = _greedy(model, cost, core)
     greedy_len = len(greedy)
-    greedy_obj = float(c_x[greedy].sum())
-    if use_core and model.B.shape[1] > CORE_MIN_ELEMENTS and len(core | set(greedy)) < n_c:
-        return _solve_core(A, areas, groups, model, sorted(core | set(greedy)), greedy, c_x, time_limit,
-                           mip_rel_gap, redundancy, finish, t0)
-
     # restrict to the elements the active groups use and the candidates that cover any of them
     act = np.flatnonzero(model.active)
     W = model.W[act]
     used = np.flatnonzero(np.asarray(abs(W).sum(axis=0)).ravel() > 0)
     W = W[:, used]
     Bt = model.B[:, used].T.tocsr().astype(float)           # (n_e, n_c)
+    area_bound = _area_bound(model, Bt, W, act)
+    best, best_status = _cheaper_swaps(model, greedy, c_x), "greedy"
+    if greedy_len <= area_bound:
+        return finish(best, "optimal", area_bound)
+    core = sorted(core | set(greedy))
+    if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
+        chosen, core_status = _solve_core(A, areas, groups, model, np.asarray(core, np.int64), c_x,
+                                          max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy)
+        if chosen is not None and len(chosen) <= len(best):
+            best, best_status = chosen, core_status
+        if len(best) <= area_bound:
+            return finish(best, "optimal", area_bound)
+        if model.B.shape[1] > CORE_MIN_ELEMENTS:
+            return finish(best, best_status, area_bound)
+
+    # the whole model: only plans with fewer poses than the best so far are searched
     cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
     cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)))
     Bt = Bt[:, cand]
     n_x, n_y = len(cand), len(used)
     link = sp.hstack([-Bt, sp.diags(model.need[used].astype(float), format="csr")], format="csr")  # k_e y − Σx ≤ 0
     need = sp.hstack([sp.csr_matrix((len(act), n_x)), W], format="csr")     # W y ≥ req
+    # Only plans with fewer poses than the best known are searched: HiGHS stops as soon as it
+    # finds one or proves there is none (then the best known is optimal), instead of running to
+    # its time limit to match an incumbent it was never given. (A cut at the greedy size itself,
+    # Σx ≤ greedy, tripled presolve on the whole 158k-triangle simulated model, which the core
+    # now replaces; the strict cut turns "prove it optimal" into an infeasibility proof, 31 s →
+    # 5.5 s on that model's core.)
+    fewer = sp.csr_matrix(np.concatenate([np.ones(n_x), np.zeros(n_y)])[None])
     constraints = [LinearConstraint(link, -np.inf, 0.0),
-                   LinearConstraint(need, model.required[act], np.inf)]
-    # Only plans with fewer poses than greedy's are searched: HiGHS stops as soon as it finds one
-    # or proves there is none (then greedy is optimal), instead of running to its time limit to
-    # match an incumbent it was never given.
-    constraints.append(LinearConstraint(sp.csr_matrix(np.concatenate([np.ones(n_x), np.zeros(n_y)])[None]),
-                                        -np.inf, greedy_len - 1))
+                   LinearConstraint(need, model.required[act], np.inf),
+                   LinearConstraint(fewer, -np.inf, len(best) - 1)]
     # The objective is the pose count alone, integral, which HiGHS detects and uses to prune
     # (a node whose bound exceeds incumbent − 1 is closed); the cost tie-break is applied after
-    # (:func:`_cheaper_swaps`). (A cut at the greedy size itself, Σx ≤ greedy, tripled presolve on
-    # the whole 158k-triangle model, which the core now replaces; the strict cut below turns
-    # "prove greedy optimal" into an infeasibility proof: 31 s → 5.5 s on that core.)
+    # (:func:`_cheaper_swaps`).
     c = np.concatenate([np.ones(n_x), np.zeros(n_y)])
     # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
     # y_e = count / k_e would credit a partly covered element, so those y are binary
@@ -453,46 +472,35 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if Bt.nnz > PRESOLVE_MAX_NNZ:
         options["presolve"] = False
     res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0), options=options)
-    if res.status == 2:                                     # no plan beats greedy: it is optimal
-        return finish(_cheaper_swaps(model, greedy, c_x), "optimal", float(greedy_len))
+    if res.status == 2:                                     # no plan beats the best known
+        return finish(best, "optimal", float(len(best)))
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
-    # HiGHS's bound holds for plans under the cut; the greedy plan itself caps the optimum
-    bound = min(max(bound, _area_bound(model, Bt, W, act)), float(greedy_len))
-    if res.status == 0 and res.x is not None:
-        bound = max(bound, float(np.round(res.fun)))       # proved optimal count
+    # HiGHS's bound holds for plans under the cut; the best known plan itself caps the optimum
+    bound = min(max(bound, area_bound), float(len(best)))
     if res.x is not None:
         x_chosen = [int(cand[k]) for k in np.flatnonzero(res.x[:n_x] > 0.5)]
-        if _feasible(model, _covered_by(model, x_chosen)) and len(x_chosen) <= greedy_len:
+        if _feasible(model, _covered_by(model, x_chosen)) and len(x_chosen) < len(best):
             x_chosen = _cheaper_swaps(model, x_chosen, c_x)
-            if len(x_chosen) < greedy_len or c_x[x_chosen].sum() <= greedy_obj + 1e-12:
-                return finish(x_chosen, "optimal" if res.status == 0 else "time_limit", bound)
-    # no incumbent in time (or one that fails the exact check, which would be a numerical slip)
-    return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
+            if res.status == 0:
+                return finish(x_chosen, "optimal", max(bound, float(len(x_chosen))))
+            return finish(x_chosen, "time_limit", bound)
+    # nothing better in time (or one that fails the exact check, which would be a numerical slip)
+    return finish(best, best_status, bound)
 
 
-def _solve_core(A, areas, groups, model: _Model, core: list[int], greedy: list[int], c_x: np.ndarray,
-                time_limit: float, mip_rel_gap: float, redundancy: int, finish, t0: float) -> CoverResult:
-    """The exact ILP restricted to the ``core`` candidates (the greedy solution among them), its
-    elements merged by their coverage over the core alone; the answer is feasible for the whole
-    problem, optimal among the core's candidates when HiGHS proves it ("core_optimal"), and
-    optimal outright when it meets the whole problem's area bound."""
-    core = np.asarray(core, np.int64)
+def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
+                mip_rel_gap: float, redundancy: int) -> tuple[list[int] | None, str]:
+    """The exact ILP restricted to the ``core`` candidates, its elements merged by their coverage
+    over the core alone: (chosen, status) with chosen feasible for the whole problem (None if
+    not, which would be a numerical slip) and status "core_optimal" when HiGHS proves it optimal
+    among the core's candidates, else that of the core's solve."""
     sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
-                time_limit=max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap=mip_rel_gap,
-                redundancy=redundancy, use_core=False)
-    act = np.flatnonzero(model.active)
-    used = np.flatnonzero(np.asarray(abs(model.W[act]).sum(axis=0)).ravel() > 0)
-    Bt = model.B[:, used].T.tocsr().astype(float)
-    bound = _area_bound(model, Bt, model.W[act][:, used], act)
+                time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False)
     chosen = [int(core[j]) for j in sub.chosen]
-    if sub.feasible and _feasible(model, _covered_by(model, chosen)) and \
-            (len(chosen) < len(greedy) or c_x[chosen].sum() <= c_x[greedy].sum() + 1e-12):
-        chosen = _cheaper_swaps(model, chosen, c_x)
-        status = "optimal" if len(chosen) <= bound + 1e-9 else \
-            "core_optimal" if sub.status == "optimal" else "time_limit" if sub.status == "time_limit" else "greedy"
-        return finish(chosen, status, bound)
-    return finish(_cheaper_swaps(model, greedy, c_x), "greedy", bound)
+    if not (sub.feasible and _feasible(model, _covered_by(model, chosen))):
+        return None, "greedy"
+    return _cheaper_swaps(model, chosen, c_x), "core_optimal" if sub.status == "optimal" else sub.status
 
 
 def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndarray) -> float:
