@@ -64,6 +64,13 @@ def test_sensor_noise_has_the_declared_variance(rng):
     assert abs(z.mean()) < 0.02 and abs(z.std() - 1) < 0.02
     again = expose(signal[:, :10], sensor, np.arange(10), seed=3, camera=0)
     assert np.array_equal(again, out[:, :10])  # keyed by pixel: a subset gets the same noise
+    # the normals drawn once serve another exposure of the same pixels, with the same result
+    normals: dict = {}
+    first = expose(np.full((4, 1000), 50.0), sensor, np.arange(1000), seed=3, camera=1, normals=normals)
+    assert len(normals) == 2
+    brighter = expose(np.full((4, 1000), 150.0), sensor, np.arange(1000), seed=3, camera=1, normals=normals)
+    assert np.array_equal(brighter, expose(np.full((4, 1000), 150.0), sensor, np.arange(1000), seed=3, camera=1))
+    assert not np.array_equal(first, expose(np.full((4, 1000), 50.0), sensor, np.arange(1000), seed=4, camera=1))
 
 
 def _scan_plane(scanner, material="matte_white", exposure=500.0, noise=False, scale=1.0):
@@ -144,3 +151,20 @@ def test_stereo_keeps_what_both_cameras_see_on_a_plane(scale):
     seen = scanner.right.in_image(uv)
     assert len(scan.points) >= 0.97 * seen.sum()
     assert np.abs(scan.points[:, 2] - STANDOFF).max() < 0.05
+
+
+def test_exposures_of_one_trace_equal_separate_scans():
+    """scan_exposures traces once and scales the signals: the same points as scanning each
+    exposure on its own (DN rounding aside), noise included."""
+    scanner = small_scanner()
+    part = make_part([grid_plane(400.0, 5.0)])
+    cfg = ScanConfig(looking_down(STANDOFF).T_part_scanner, 500.0, {1: "aluminium_milled"})
+    vs = VirtualScanner(scanner, seed=2, scale=1.0)
+    exposures = [500.0, 100.0, 200.0]
+    many = vs.scan_exposures(part, cfg, exposures)
+    counts = []
+    for e, scan in zip(exposures, many):
+        one = vs.scan(part, ScanConfig(cfg.T_part_scanner, e, {1: "aluminium_milled"}))
+        assert abs(len(one.points) - len(scan.points)) <= max(2, 0.002 * len(one.points)), e
+        counts.append(len(scan.points))
+    assert len(set(counts)) == 3  # the exposures differ

@@ -56,20 +56,26 @@ def noise_stream(seed: int, camera: int, pattern: int) -> int:
 
 
 def expose(signal: np.ndarray, sensor: Sensor, pixel_ids: np.ndarray, seed: int, camera: int,
-           noise: bool = True) -> np.ndarray:
+           noise: bool = True, normals: dict | None = None) -> np.ndarray:
     """(K, P) signal in DN (float) to (K, P) recorded DN (float64 holding integers 0..max_dn).
 
     ``pixel_ids``: (P,) flat indices of the pixels in their full-resolution image (noise keys).
+    ``normals``: a dict this call fills with the standard normals it draws (and reuses where
+    filled): the same pixels exposed again (another exposure time of one pose) draw the same
+    numbers, so passing one dict to each such call saves the hashing.
     """
     signal = np.asarray(signal, np.float64)
     out = np.empty_like(signal)
     keys = np.asarray(pixel_ids, np.uint64)
+    normals = {} if normals is None else normals
     z = None
     for k in range(signal.shape[0]):
         s = np.maximum(signal[k], 0.0)
         if noise:
             if k % 2 == 0:  # patterns 2j and 2j + 1 share one hash (Box–Muller's two outputs)
-                z = keyed_normal_pair(keys, noise_stream(seed, camera, k))
+                z = normals.get(k)
+                if z is None:
+                    z = normals[k] = keyed_normal_pair(keys, noise_stream(seed, camera, k))
             sigma = np.sqrt(s / sensor.electrons_per_dn + sensor.read_noise_dn ** 2)
             s = s + sigma * z[k % 2]
         np.clip(np.rint(s), 0, sensor.max_dn, out=out[k])

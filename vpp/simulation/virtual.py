@@ -150,13 +150,15 @@ class VirtualScanner:
         with ThreadPoolExecutor(2) as pool:
             rendered = dict(zip(DEVICES, pool.map(lambda c: self.render_camera(scene, c), DEVICES)))
         scans = []
+        normals = {camera: {} for camera in DEVICES}  # the same noise numbers at every exposure
         for e in exposures_us:
             factor = float(e) / config.exposure_us
 
             def one_camera(camera: str) -> CameraResult:
                 signal, uv, hits, shape = rendered[camera]
                 sig = signal if factor == 1.0 else signal * factor
-                images = expose(sig, sensor, hits.pixel_ids, self.seed, DEVICES.index(camera), self.noise)
+                images = expose(sig, sensor, hits.pixel_ids, self.seed, DEVICES.index(camera), self.noise,
+                                normals[camera])
                 dec = decode(images, spec, self.scanner.decoder.min_modulation_dn, sensor.max_dn)
                 pts = triangulate(self.scanner.cameras[camera], self.scanner.projector, uv,
                                   np.where(dec.valid, dec.column, np.nan))
