@@ -262,6 +262,10 @@ class Simulator:
         self.intensity = all(r.light for r in recorded)
         self.cache: dict[tuple[str, int], dict] = {}
         self.simulations = 0
+        # the median depth (scanner z, mm) of the recorded points on the part, all recordings
+        z = [cfg.to_scanner(o.points[~o.off_part])[:, 2] for cfg, o in zip(self.configs, recorded)]
+        z = np.concatenate(z) if z else np.zeros(0)
+        self.depth = float(np.median(z)) if len(z) else float(scanner.measurement_volume.middle)
 
     def seed_of(self, draw: int = 0) -> int:
         """The simulation seed of a scene draw (the same for every recording, see module doc)."""
@@ -292,14 +296,6 @@ class Simulator:
         entry = spec.entry(values)
         return entry if spec.to_term is None else spec.to_term(entry, values, self)
 
-    @property
-    def depth(self) -> float:
-        """The median depth (scanner z, mm) of the recorded points on the part, all recordings."""
-        if not hasattr(self, "_depth"):
-            z = [cfg.to_scanner(o.points[~o.off_part])[:, 2] for cfg, o in zip(self.configs, self.recorded)]
-            z = np.concatenate(z) if z else np.zeros(0)
-            self._depth = float(np.median(z)) if len(z) else float(self.scanner.measurement_volume.middle)
-        return self._depth
 
     def entry_for(self, spec: "FitSpec", values, i: int) -> dict:
         """``spec``'s term entry at fitted ``values`` for recording ``i``."""
