@@ -136,3 +136,19 @@ def test_diagnose_bad_recordings(tmp_path):
     r = _run(["diagnose", str(EXAMPLES / "stair" / "part.step"), "--recordings", str(tmp_path / "recs"),
               "--edge-length", "4", "--out", str(tmp_path / "out")])
     assert r.returncode == 2 and "r0" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_plan_command_and_library_share_their_defaults():
+    """`vpp plan` and vpp.plan() give the same plan for the same inputs: no default of the
+    command line differs from the library's."""
+    import inspect
+
+    from vpp.cli import build_parser
+    from vpp.planning.plan import plan
+
+    args = build_parser().parse_args(["plan", "part.step", "--roi", "roi.json", "--out", "o"])
+    lib = inspect.signature(plan).parameters
+    assert args.scale == lib["scale"].default
+    assert args.time_limit == lib["time_limit_s"].default
+    assert args.seed == lib["seed"].default and args.redundancy == lib["redundancy"].default
+    assert args.coverage == lib["coverage"].default

@@ -17,6 +17,7 @@ import numpy as np
 
 
 from vpp.errors import ConfigError, VppError
+from vpp.planning import SIMULATED_SCALE
 
 
 class VppErrorArg(VppError):
@@ -377,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="each counted ROI triangle must be covered by K chosen poses (or by every "
                         "candidate that covers it): a margin against what the model misses (default 1)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
-    p.add_argument("--scale", type=float, default=0.15, help="camera resolution of the simulated model (default 0.15)")
+    p.add_argument("--scale", type=float, default=SIMULATED_SCALE,
+                   help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")
     p.add_argument("--part-in-base", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                    help="part origin in the robot base frame, mm (default 500 0 0)")

@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from vpp.planning import SIMULATED_SCALE
 from vpp.planning.candidates import Candidate, generate_candidates
 from vpp.planning.matrix import coverage_matrix, face_coverage
 from vpp.simulation.part import Part
@@ -94,7 +95,7 @@ def face_requirements(roi) -> dict[int, float]:
 
 def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simulated",
          max_poses: int | None = None, seed: int = 0, robot=None, refine: bool = False,
-         time_limit_s: float = 60.0, scale: float = 0.2, predictor: Callable | None = None,
+         time_limit_s: float = 60.0, scale: float = SIMULATED_SCALE, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=()) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
@@ -200,7 +201,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
 
 
-def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = 0.2,
+def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,
                        predictor: Callable | None = None, models=("fov", "simulated"), terms=()) -> dict[str, np.ndarray]:
     """Model → (T,) bool union over the poses of the triangles each model predicts covered."""
     from vpp.coverage.label import covered_triangles

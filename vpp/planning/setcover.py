@@ -49,9 +49,9 @@ elements merge by their coverage over the core alone, so the model shrinks by or
 magnitude. The core's plan is feasible for the whole problem (its coverage is checked on all
 elements), at most the greedy size, and optimal among the core (``core_optimal``). On models of
 at most :data:`CORE_MIN_ELEMENTS` elements the whole model is then searched for a plan with
-fewer poses than that; above it (a simulated matrix of a 158k-triangle ROI: noisy coverage
-edges leave ~10⁵ elements, on which HiGHS finds neither a plan nor a bound in a minute) the
-core's plan is the answer. The bound reported is then the area bound of the whole problem
+fewer poses than that; above it (simulated matrices: noisy coverage edges leave 33k elements on
+the Pocket example, 134k on a 158k-triangle ROI, on which HiGHS finds neither a plan nor a bound
+in a minute) the core's plan is the answer. The bound reported is then the area bound of the whole problem
 (HiGHS's holds for the core only); a plan that meets it is ``optimal``.
 
 **Searching below the incumbent.** The whole model's ILP carries the cut Σ x_j ≤ (best plan
@@ -91,11 +91,13 @@ REQ_TOL = 1e-9
 TIE_BREAK_TOTAL = 0.1
 #: Link non-zeros above which HiGHS runs without presolve, so that its time limit holds.
 PRESOLVE_MAX_NNZ = 4_000_000
-#: Merged elements above which the ILP is solved on a core of the candidates (see the module
-#: docstring), and the candidates that each greedy step adds to the core. (A FOV-only matrix of
-#: the 158k-triangle cylinder ROI merges to 20k elements, which HiGHS solves to optimality in
-#: 14 s; the simulated one to 134k, on which it finds nothing in a minute.)
-CORE_MIN_ELEMENTS = 50_000
+#: Merged elements above which the ILP is solved on a core of the candidates only (see the
+#: module docstring), and the candidates that each greedy step adds to the core. Measured: a
+#: FOV-only matrix of the 158k-triangle cylinder ROI merges to 20k elements, which HiGHS solves to
+#: optimality in 14 s; the Pocket example's simulated matrix to 33k, on which it finds nothing in
+#: 60 s (its core: 3 poses, proved optimal among the core in 3 s); the cylinder's simulated one
+#: to 134k.
+CORE_MIN_ELEMENTS = 25_000
 #: Merged elements above which the core is solved first, its plan the whole model's incumbent.
 CORE_FIRST_ELEMENTS = 5_000
 CORE_PER_STEP = 8
