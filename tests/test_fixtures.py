@@ -74,3 +74,12 @@ def test_layouts_fill_unmeasured_sides_of_the_chain():
     assert sorted(int(f["clamp_start_side"]) for f in three) == [0, 2]
     assert all(sum(v is None for k, v in f.items() if k.startswith("clamp_at")) == 1 for f in three)
     assert layouts({}) == []
+
+
+def test_fitted_layout_reports_only_the_clamps_it_has():
+    from vpp.diagnosis.explain import FIT_SPECS
+
+    spec = FIT_SPECS["unmodelled_geometry"]
+    one = spec.report((1.0, 16.7, 2.0, 0.26, 0.0, 0.0, 0.0))
+    assert one == {"clamp_count": 1, "clamp_height_mm": 16.7, "clamp_start_side": 2, "clamp_at_1": 0.26}
+    assert set(spec.report((3.0, 16.7, 2.0, 0.26, 0.5, 0.7, 0.0))) >= {"clamp_at_2", "clamp_at_3"}

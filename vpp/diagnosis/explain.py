@@ -152,7 +152,9 @@ class FitSpec:
         return [tuple(g) + (float(d),) for g in self.grid for d in range(n)]
 
     def report(self, values) -> dict:
-        return {p.name: (int(v) if p.integer else float(v)) for p, v in zip(self.params, values)}
+        """The fitted values by name, those that matter at ``values`` (see ``relevant``)."""
+        return {p.name: (int(v) if p.integer else float(v)) for k, (p, v) in enumerate(zip(self.params, values))
+                if self.relevant is None or self.relevant(values, k)}
 
 
 #: The parameters worth fitting per term (read each term's module docstring for the physics).
