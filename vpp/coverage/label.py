@@ -41,15 +41,15 @@ def covered_triangles_sets(part: Part, point_sets, eps_mm: float = EPS_D_MM, chu
     tris = np.arange(part.n_triangles) if mask is None else np.flatnonzero(mask)
     if len(tris) == 0:
         return list(out)
+    trees = [cKDTree(pts) if len(pts) else None for pts in sets]
     for s in range(0, len(tris), chunk):
         t = tris[s:s + chunk]
         corners = part.corners[t]
         centres = part.barycentres[t]
         reach = np.sqrt(((corners - centres[:, None]) ** 2).sum(axis=2).max(axis=1))
-        for k, pts in enumerate(sets):
-            if len(pts) == 0:
+        for k, (pts, tree) in enumerate(zip(sets, trees)):
+            if tree is None:
                 continue
-            tree = cKDTree(pts)
             d, _ = tree.query(centres, k=1, distance_upper_bound=eps_mm + reach.max())
             out[k, t[d <= eps_mm]] = True
             unsure = np.flatnonzero((d > eps_mm) & (d <= eps_mm + reach))

@@ -21,11 +21,12 @@ the fixtures show as recorded points further than 3 mm from the part.
    projector faces inside the measurement volume and that has a recorded point within
    :data:`NEAR_MM` (surface sampled uniformly by area); the score is their harmonic mean (F1).
 
-The :data:`KEEP` layouts with the fewest clamps, best match first, that explain at least :data:`MIN_RECALL` of the off-part points
-become the term's screening points; the fitted re-simulation then decides as for every other term.
-(Precision is only a ranking: a glossy clamp's walls and the parts of its top that the part
-shadows return no points, and the match does not trace occlusion.) The table is left out of the match
-(the default anodised-black table returns almost no points).
+The :data:`KEEP` layouts with the fewest clamps, best match first, that explain at least
+:data:`MIN_RECALL` of the off-part points become the term's screening points; the fitted
+re-simulation then decides as for every other term. (Precision is only a ranking: a glossy
+clamp's walls and the parts of its top that the part shadows return no points, and the match
+does not trace occlusion.) The table is left out of the match (the default anodised-black table
+returns almost no points).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import numpy as np
 
 from vpp.simulation.geometry import closest_point_on_triangles
 from vpp.simulation.terms import make_term
+from vpp.simulation.terms.unmodelled_geometry import part_box
 
 MAX_COUNT = 4
 #: A recorded point within this distance of a clamp is explained by it (mm).
@@ -58,12 +60,6 @@ def off_part_points(sim, max_points: int = MAX_POINTS) -> np.ndarray:
     if len(pts) > max_points:
         pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
     return pts
-
-
-def part_box(part) -> tuple[np.ndarray, np.ndarray]:
-    """The axis-aligned box of the part's vertices (the box the term puts its fixtures around)."""
-    v = part.vertices[np.unique(part.triangles)]
-    return v.min(axis=0), v.max(axis=0)
 
 
 def clamp_triangles(entry: dict, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

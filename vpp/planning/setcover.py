@@ -51,8 +51,8 @@ elements), at most the greedy size, and optimal among the core (``core_optimal``
 at most :data:`CORE_MIN_ELEMENTS` elements the whole model is then searched for a plan with
 fewer poses than that; above it (simulated matrices: noisy coverage edges leave 33k elements on
 the Pocket example, 134k on a 158k-triangle ROI, on which HiGHS finds neither a plan nor a bound
-in a minute) the core's plan is the answer. The bound reported is then the area bound of the whole problem
-(HiGHS's holds for the core only); a plan that meets it is ``optimal``.
+in a minute) the core's plan is the answer. The bound reported is then the area bound of the
+whole problem (HiGHS's holds for the core only); a plan that meets it is ``optimal``.
 
 **Searching below the incumbent.** The whole model's ILP carries the cut Σ x_j ≤ (best plan
 known) − 1: HiGHS stops as soon as it finds a smaller plan or proves there is none, in which case
@@ -419,8 +419,8 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if not model.active.any():
         greedy_len = 0
         return finish([], "empty", 0.0)
-    core: set[int] = set()
-    greedy = _greedy(model, cost, core)
+    runners_up: set[int] = set()
+    greedy = _greedy(model, cost, runners_up)
     greedy_len = len(greedy)
     # restrict to the elements the active groups use and the candidates that cover any of them
     act = np.flatnonzero(model.active)
@@ -432,7 +432,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     best, best_status = _cheaper_swaps(model, greedy, c_x), "greedy"
     if greedy_len <= area_bound:
         return finish(best, "optimal", area_bound)
-    core = sorted(core | set(greedy))
+    core = sorted(runners_up | set(greedy))
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         chosen, core_status = _solve_core(A, areas, groups, model, np.asarray(core, np.int64), c_x,
                                           max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy)
@@ -456,14 +456,13 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     # Σx ≤ greedy, tripled presolve on the whole 158k-triangle simulated model, which the core
     # now replaces; the strict cut turns "prove it optimal" into an infeasibility proof, 31 s →
     # 5.5 s on that model's core.)
-    fewer = sp.csr_matrix(np.concatenate([np.ones(n_x), np.zeros(n_y)])[None])
-    constraints = [LinearConstraint(link, -np.inf, 0.0),
-                   LinearConstraint(need, model.required[act], np.inf),
-                   LinearConstraint(fewer, -np.inf, len(best) - 1)]
     # The objective is the pose count alone, integral, which HiGHS detects and uses to prune
     # (a node whose bound exceeds incumbent − 1 is closed); the cost tie-break is applied after
-    # (:func:`_cheaper_swaps`).
+    # (:func:`_cheaper_swaps`). The cut is that same count.
     c = np.concatenate([np.ones(n_x), np.zeros(n_y)])
+    constraints = [LinearConstraint(link, -np.inf, 0.0),
+                   LinearConstraint(need, model.required[act], np.inf),
+                   LinearConstraint(sp.csr_matrix(c[None]), -np.inf, len(best) - 1)]
     # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
     # y_e = count / k_e would credit a partly covered element, so those y are binary
     integrality = np.concatenate([np.ones(n_x), (model.need[used] > 1).astype(float)])

@@ -80,6 +80,13 @@ def box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return v, _BOX_TRIANGLES.copy()
 
 
+def part_box(part: Part, n_part: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The axis-aligned box [lo, hi] of the vertices of ``part``'s first ``n_part`` triangles (all
+    by default): the part's own, which the fixtures stand around."""
+    own = part.vertices[np.unique(part.triangles[:n_part])]
+    return own.min(axis=0), own.max(axis=0)
+
+
 def _preset(index: float):
     return PRESETS[_PRESET_ORDER[int(round(index))]]
 
@@ -152,8 +159,7 @@ class UnmodelledGeometry(Term):
 
     def scene(self, scene, rng):
         part = scene.part
-        own_vertices = part.vertices[np.unique(part.triangles[:scene.n_part])]
-        lo, hi = own_vertices.min(axis=0), own_vertices.max(axis=0)
+        lo, hi = part_box(part, scene.n_part)
         pieces = self.fixtures(lo, hi, rng)
         if not pieces:
             return scene
