@@ -7,7 +7,9 @@ For each example part and its roi.json: a plan per coverage model (FOV-only, nom
 learned when a model is available; ``MODEL:K`` plans with redundancy K, every counted triangle
 covered by K poses; ``MODEL@terms.json`` switches those physics terms on in the simulated model),
 then each plan executed under ``--draws`` seeded nuisance draws
-of the reality twin (every physics term on, :mod:`vpp.simulation.twin`): every pose is scanned by
+of the reality twin (every physics term on, :mod:`vpp.simulation.twin`; one setup per execution:
+the part's materials, tool marks, fixtures, the room and the optics are drawn once for all the
+scans of an execution, the robot's pose error and the LED's drift per scan): every pose is scanned by
 the twin, the recordings are registered and labelled (ICP, ε_d = 0.3 mm), the coverage of each
 face is the union over the poses. First time right = every spec's faces reach their required
 coverage on that first execution. When an execution falls short, the candidate poses are tried in
@@ -40,11 +42,13 @@ ROOT = Path(__file__).resolve().parents[1]
 MAX_EXTRA = 5
 
 
-def execute(part, scanner, poses, draw: int, scale: float):
-    """Union of the twin-acquired triangles over ``poses`` for one nuisance draw."""
+def execute(part, scanner, poses, draw: int, scale: float, first: int = 0):
+    """Union of the twin-acquired triangles over ``poses`` for one execution (nuisance draw): one
+    setup (materials, tool marks, fixtures, room, optics) for all its scans, the robot's pose error
+    and the LED's drift per scan (``RealityTwin(setup_seed=...)``); ``first`` numbers the scans."""
     covered = np.zeros(part.n_triangles, bool)
     for k, (T, e) in enumerate(poses):
-        twin = RealityTwin(scanner, seed=10_000 * draw + k, scale=scale)
+        twin = RealityTwin(scanner, seed=10_000 * draw + first + k, scale=scale, setup_seed=10_000 * draw)
         cfg = ScanConfig(np.asarray(T), float(e))
         rec = twin.scan(part, cfg).recording()
         _, cov, _ = label_recording(part, scanner, rec, strict=False)
@@ -117,7 +121,8 @@ def main() -> None:
                         fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=1)
                     for q in fix.poses[:MAX_EXTRA]:
                         extra += 1
-                        covered |= execute(part, scanner, [(q.T_part_scanner, q.exposure_us)], draw + 100, args.scale)
+                        covered |= execute(part, scanner, [(q.T_part_scanner, q.exposure_us)], draw, args.scale,
+                                          first=100 + extra)
                         if all(met(part, covered, {f: req[f] for f in missing}).values()):
                             done = True
                             break

@@ -45,3 +45,29 @@ def test_twin_recordings_differ_from_the_nominal_simulation():
     assert reg_n.translation_mm < 0.05 and reg_t.translation_mm > 0.05
     assert after < 0.5 * before
     assert (cov_n != cov_t).mean() > 0.01
+
+
+def test_one_setup_shares_materials_and_fixtures_but_not_pose_errors():
+    part = load_part(EXAMPLES / "pocket" / "part.step", edge_length=3.0)
+    scanner = small_scanner()
+    cfg = ScanConfig.load(EXAMPLES / "pocket" / "config.json")
+    a = RealityTwin(scanner, seed=11, setup_seed=5)
+    b = RealityTwin(scanner, seed=12, setup_seed=5)
+    c = RealityTwin(scanner, seed=11, setup_seed=6)
+    sa, sb, sc = (t.build_scene(part, cfg) for t in (a, b, c))
+    # the part's per-face materials, the micro-geometry and the clamps are the setup's
+    assert np.array_equal(sa.materials.roughness, sb.materials.roughness)
+    assert np.array_equal(sa.materials.base_color, sb.materials.base_color)
+    assert sa.n_part == sb.n_part and len(sa.part.triangles) == len(sb.part.triangles)
+    assert not np.array_equal(sa.materials.roughness[:sa.n_part], sc.materials.roughness[:sc.n_part])
+    # ... while the robot misses each pose afresh, and the LED drifts per scan
+    assert not np.allclose(sa.T_part_scanner, sb.T_part_scanner)
+    assert a.exposure_factor != b.exposure_factor
+    ta = {e["type"]: e for e in a.entries}
+    tb = {e["type"]: e for e in b.entries}
+    assert ta["micro_geometry"] == tb["micro_geometry"] and ta["pose_error"] != tb["pose_error"]
+    # without a setup seed every draw is the scan's own, as before
+    legacy = RealityTwin(scanner, seed=11)
+    assert legacy.entries == draw_nuisance(11)[0]
+    assert np.array_equal(legacy.build_scene(part, cfg).materials.roughness,
+                          RealityTwin(scanner, seed=11).build_scene(part, cfg).materials.roughness)

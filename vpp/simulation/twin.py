@@ -27,6 +27,13 @@ unmodelled_geometry    table 1, clamp_count 0–2 (uniform integer)
 exposure (nuisance)    the LED's output: exposure × U(0.85, 1.15)
 sensor noise           always on (shot and read noise)
 =====================  ==================================================================
+
+One *setup*, many scans: a dataset draws everything per scan (DESIGN.md), but when one plan is
+executed the part, its fixtures, the room and the scanner's optics stay what they are from one pose
+to the next. ``RealityTwin(..., setup_seed=S)`` draws the terms of the setup (every term but
+:data:`PER_SCAN`) and their random placements from ``S`` alone, so that the scans of one execution
+share them, while the robot's pose error, the LED's drift, the sensor noise and the Monte-Carlo
+paths still come from each scan's own ``seed``.
 """
 
 from __future__ import annotations
@@ -39,6 +46,10 @@ from vpp.simulation.render import Scene
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.terms import make_term
 from vpp.simulation.virtual import VirtualScanner
+
+
+#: Terms drawn per scan even within one setup: the robot misses each pose afresh.
+PER_SCAN = ("pose_error",)
 
 
 def draw_nuisance(seed: int, samples: int = 4) -> tuple[list[dict], float]:
@@ -71,18 +82,30 @@ class RealityTwin(VirtualScanner):
     """A :class:`VirtualScanner` with the nuisance of :func:`draw_nuisance` (see module doc)."""
 
     def __init__(self, scanner: Scanner, seed: int = 0, scale: float = 1.0, samples: int = 4,
-                 exclude: tuple[str, ...] = ()):
+                 exclude: tuple[str, ...] = (), setup_seed: int | None = None):
         entries, self.exposure_factor = draw_nuisance(seed, samples)
+        self.setup_seed = None if setup_seed is None else int(setup_seed)
+        if self.setup_seed is not None:
+            setup = {e["type"]: e for e in draw_nuisance(self.setup_seed, samples)[0]}
+            entries = [e if e["type"] in PER_SCAN else setup[e["type"]] for e in entries]
         self.entries = [e for e in entries if e["type"] not in exclude]
         super().__init__(scanner, [make_term(e, "<reality twin>") for e in self.entries], seed=seed,
                          scale=scale, noise=True)
 
     def build_scene(self, part: Part, config: ScanConfig, hr: bool = False) -> Scene:
-        scene = super().build_scene(part, config, hr)
+        if self.setup_seed is None:
+            scene = super().build_scene(part, config, hr)
+        else:
+            # the setup's terms draw from the setup's generator, in the same order in every scan
+            scene = Scene.build(part, self.scanner, config, self.terms, self.seed, hr=hr)
+            own = np.random.default_rng([self.seed, 7])
+            setup = np.random.default_rng([self.setup_seed, 7])
+            for term in self.terms:
+                scene = term.scene(scene, own if term.name in PER_SCAN else setup)
         return scene.replace(exposure_us=scene.exposure_us * self.exposure_factor)
 
     def describe(self) -> dict:
-        return {"reality_twin": True, "seed": self.seed, "terms": self.entries,
+        return {"reality_twin": True, "seed": self.seed, "setup_seed": self.setup_seed, "terms": self.entries,
                 "exposure_factor": self.exposure_factor}
 
 
