@@ -35,16 +35,16 @@ from vpp.simulation.scanner import Scanner
 from vpp.simulation.twin import RealityTwin
 
 ROOT = Path(__file__).resolve().parents[1]
-#: A spec asks for this share of what the twin can acquire of its weakest face at all ...
+#: A spec asks for this share of what the twin can acquire of its weakest face at all, rounded
+#: down to 5 % (to 1 % below 5 %), at most 95 % and at least 1 %.
 REACH_SHARE = 0.8
-#: ... rounded down to this step, and kept in [STEP, 0.95].
-STEP = 0.05
 
 
 def required_from_reach(reach: float) -> float:
-    """The examples' rule: ``REACH_SHARE`` of the reach, down to a multiple of ``STEP``, in [STEP, 0.95]."""
-    r = math.floor(REACH_SHARE * reach / STEP + 1e-9) * STEP
-    return round(min(0.95, max(STEP, r)), 2)
+    """The examples' rule (see :data:`REACH_SHARE`)."""
+    r = REACH_SHARE * reach
+    step = 0.05 if r >= 0.05 else 0.01
+    return round(min(0.95, max(0.01, math.floor(r / step + 1e-9) * step)), 2)
 
 
 def greedy_views(part, scanner, views: dict, faces: list[int], n: int) -> list[int]:

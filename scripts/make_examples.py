@@ -56,6 +56,24 @@ OUT_DIR = ROOT / "vpp" / "data" / "examples"
 STANDOFF_MM = 219.0
 EXPOSURE_US = 500
 REQUIRED_COVERAGE = 0.95
+#: Each spec's required coverage: 80 % of what the reality twin acquires at all of the spec's
+#: weakest face (its faces and datums) with 96 scans from the 24 reachable candidate poses that see
+#: those faces best, rounded down to 5 % (1 % below 5 %), at most 95 %: `python
+#: benchmarks/twin_reach.py PART` (rule: `required_from_reach`; measured values in
+#: benchmarks/results/twin_reach_PART.json). Glossy milled aluminium is acquired almost only where
+#: a pose sees it near its specular direction: the top faces fully, vertical faces, bores and the
+#: car's flanks and arches only in part (2.5-38 %), so 95 % of them is what no plan can acquire
+#: (the top-level default, 0.95, stays for specs added by hand).
+REQUIRED = {
+    "pocket": {"top_flatness": 0.8, "pocket_floor_parallelism": 0.8, "pocket_profile": 0.05,
+               "hole_position": 0.05, "side_perpendicularity": 0.05},
+    "stair": {"top_step_flatness": 0.8, "step_parallelism": 0.8, "riser_perpendicularity": 0.1,
+              "hole_position": 0.05, "edge_profile": 0.05},
+    "cylinder": {"boss_cylindricity": 0.05, "boss_perpendicularity": 0.05, "bore_concentricity": 0.05,
+                 "bolt_hole_position": 0.05, "boss_top_parallelism": 0.8},
+    "car": {"upper_body_profile": 0.3, "flank_profile": 0.3, "wheel_arch_position": 0.02,
+            "nose_parallelism": 0.15, "tail_flatness": 0.3},
+}
 TOL = 1e-3  # geometric tolerance (mm) when selecting faces
 
 occ = gmsh.model.occ
@@ -313,14 +331,12 @@ def read_faces(step: Path) -> Faces:
 
 
 def spec(name: str, type_: str, faces: list[int], datums: list[int] | None = None,
-         tol: float | None = None, required: float | None = None) -> dict:
+         tol: float | None = None) -> dict:
     s = {"name": name, "type": type_, "faces": sorted(faces)}
     if datums:
         s["datums"] = list(datums)
     if tol is not None:
         s["tolerance_mm"] = tol
-    if required is not None:
-        s["required_coverage"] = required
     return s
 
 
@@ -345,20 +361,16 @@ def roi_pocket(F: Faces) -> list[dict]:
                     4 + 4 + 8)  # 4 walls, 4 corner fillets, 4 + 4 floor fillets (cyl. + torus)
     holes = F.pick("through holes", lambda f: f.kind == "Cylinder" and abs(f.lo[2]) < TOL
                    and abs(f.hi[2] - 30) < TOL and abs(abs(f.com[0]) - 40) < 4.5, 4)
-    # Required coverages below the default 0.95 where the geometry limits what any scanner pose
-    # can acquire: the pocket's walls and fillets are seen only obliquely, the Ø8 x 30 mm through
-    # holes and the bore only a few millimetres deep (measured with `vpp plan --coverage
-    # simulated`: at most 42-99 % and 6-10 %). The x = ±50 sides are hardly acquired from the
-    # poses the default UR5e cell reaches (at most 3 %), so the y = -35 side carries the
-    # perpendicularity and serves as the second datum.
+    # The x = ±50 sides are hardly acquired from the poses the default UR5e cell reaches, so the
+    # y = -35 side carries the perpendicularity and serves as the second datum.
     del side_x, side_xp
     return [
         spec("top_flatness", "flatness", [top], tol=0.05),
         spec("pocket_floor_parallelism", "parallelism", [floor], [top], 0.05),
-        spec("pocket_profile", "profile_of_surface", pocket, [top, side_y], 0.1, required=0.4),
+        spec("pocket_profile", "profile_of_surface", pocket, [top, side_y], 0.1),
         spec("hole_position", "position", holes + [b for b in bore if F.faces[b - 1].kind == "Cylinder"],
-             [top, side_y], 0.1, required=0.05),
-        spec("side_perpendicularity", "perpendicularity", [side_y], [top], 0.05, required=0.9),
+             [top, side_y], 0.1),
+        spec("side_perpendicularity", "perpendicularity", [side_y], [top], 0.05),
     ]
 
 
@@ -477,6 +489,8 @@ def make(name: str, out_dir: Path = OUT_DIR) -> dict:
 
     faces = read_faces(step)
     specs = roi(faces)
+    for s in specs:
+        s["required_coverage"] = REQUIRED[name][s["name"]]
     for s in specs:
         for fid in s["faces"] + s.get("datums", []):
             f = faces.faces[fid - 1]
