@@ -54,6 +54,18 @@ def test_fov_plan_covers_the_top_and_a_side(box):
     assert box.areas[cov & top].sum() >= 0.95 * box.areas[top].sum()
 
 
+def test_fov_plan_scans_at_the_scanners_default_exposure(box):
+    # visibility knows nothing of exposure: with all exposures offered its tie-break would pick the
+    # shortest; an FOV-only plan leaves the scanner at its default instead
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": ["top"]}]}, box)
+    scanner = Scanner.preset()
+    opts = {k: v for k, v in OPTS.items() if k != "exposures_us"}
+    p = plan(box, roi, scanner, coverage="fov", candidate_options=opts)
+    assert p.poses and {q.exposure_us for q in p.poses} == {scanner.sensor.exposure_default_us}
+    named = plan(box, roi, scanner, coverage="fov", candidate_options=OPTS)
+    assert {q.exposure_us for q in named.poses} <= set(OPTS["exposures_us"])
+
+
 def test_redundant_fov_plan_sees_every_counted_triangle_twice(box):
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig

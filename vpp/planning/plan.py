@@ -14,6 +14,11 @@
 6. the predicted per-face coverage of the final poses under every available model, and a status
    per spec.
 
+The FOV-only model knows nothing of exposure: its candidates are scanned at the scanner's default
+exposure (``sensor.exposure_default_us``), as a visibility-only planner leaves the scanner set,
+unless ``candidate_options`` names exposures (with every exposure offered, its cheapest-first
+tie-break would always pick the shortest, which acquires least on metal).
+
 Requirements per face: a face named by several specs must meet the highest of their required
 coverages. A face that no reachable candidate can cover to its requirement makes its specs fail
 with the reason; the plan still covers what can be covered, and the command exits non-zero.
@@ -106,7 +111,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     t_start = time.perf_counter()
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    cands = generate_candidates(part, scanner, roi_mask, seed=seed, **(candidate_options or {}))
+    options = dict(candidate_options or {})
+    if coverage == "fov":
+        options.setdefault("exposures_us", (float(scanner.sensor.exposure_default_us),))
+    cands = generate_candidates(part, scanner, roi_mask, seed=seed, **options)
     say(f"{len(cands)} candidate scans ({len({c.view for c in cands})} poses) after collision checks")
     joints: dict[int, np.ndarray] = {}
     if robot is not None and cands:
