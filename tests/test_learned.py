@@ -118,3 +118,26 @@ def test_threshold_calibration_picks_the_fbeta_optimum():
     t, f = calibrate_threshold(probs, samples)
     assert t in (0.65, 0.7) and f == pytest.approx(1.0)   # both separate the classes exactly
     assert metrics(probs[0] >= 0.5, samples[0].labels)["fbeta"] < 0.95
+
+
+def test_one_setup_dataset_shares_the_parts_setup(tmp_path):
+    from vpp.cli import main
+
+    out = tmp_path / "one"
+    args = ["dataset", str(EXAMPLES / "stair" / "part.step"), "--out", str(out), "--poses", "2",
+            "--exposures", "300", "--scale", "0.25", "--edge-length", "5", "--one-setup", "-q"]
+    assert main(args + ["--scanner", str(tmp_path / "none.json")]) == 2  # a missing scanner file
+    from scenes import small_scanner
+
+    scanner = tmp_path / "scanner.json"
+    scanner.write_text(json.dumps(small_scanner().to_dict()))
+    assert main(args + ["--scanner", str(scanner)]) == 0
+    metas = [load_scan(f)["meta"]["twin"] for f in sorted(out.glob("*/scan_*.npz"))]
+    assert len(metas) == 2 and all(m["setup_seed"] is not None for m in metas)
+    a, b = ({e["type"]: e for e in m["terms"]} for m in metas)
+    assert a["material_mismatch"] == b["material_mismatch"] and a["micro_geometry"] == b["micro_geometry"]
+    assert a["pose_error"] != b["pose_error"]
+    # a folder made with one setup per part is not completed with scans that draw their own
+    with pytest.raises(VppError, match="one_setup"):
+        build_dataset([EXAMPLES / "stair" / "part.step"], out, small_scanner(), n_poses=2,
+                      exposures_us=(300.0,), scale=0.25, edge_length=5.0)

@@ -243,7 +243,7 @@ def cmd_dataset(args) -> int:
             raise VppErrorArg(f"{p}: file not found")
     files = build_dataset(args.parts, args.out, scanner, n_poses=args.poses, exposures_us=args.exposures,
                           seed=args.seed, scale=args.scale, edge_length=args.edge_length,
-                          workers=args.workers, progress=say)
+                          workers=args.workers, one_setup=args.one_setup, progress=say)
     print(f"{len(files)} scans in {args.out}")
     return 0
 
@@ -397,6 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--edge-length", type=float, default=1.0, help="meshing edge length, mm (default 1)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--one-setup", action="store_true",
+                   help="one twin setup per part (materials, tool marks, fixtures, room, optics shared by its "
+                        "scans, as when one physical part is scanned); default: each scan draws its own")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_dataset)
 

@@ -61,8 +61,10 @@ def scan_seed(seed: int, part_name: str, pose: int, exposure: int) -> int:
     return int.from_bytes(h[:4], "little")
 
 
-def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale: float = 0.5) -> dict:
-    """Features, labels and baselines of one scan (arrays over the visible triangles)."""
+def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale: float = 0.5,
+              setup_seed: int | None = None) -> dict:
+    """Features, labels and baselines of one scan (arrays over the visible triangles); with
+    ``setup_seed`` the twin's setup comes from it (``RealityTwin(setup_seed=...)``)."""
     from vpp.coverage.features import features
     from vpp.coverage.label import covered_triangles, label_recording
     from vpp.coverage.visibility import hpr_visible
@@ -71,7 +73,7 @@ def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale
 
     feats = features(part, scanner, config, seed=seed)
     tri = feats.triangles
-    twin = RealityTwin(scanner, seed=seed, scale=scale)
+    twin = RealityTwin(scanner, seed=seed, scale=scale, setup_seed=setup_seed)
     rec = twin.scan(part, config).recording(twin.describe())
     vis, cov, reg = label_recording(part, scanner, rec, strict=False)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
@@ -104,6 +106,7 @@ class ScanTask:
     scale: float
     path: str
     scanner: dict
+    setup_seed: int | None = None
 
 
 _PARTS: dict[tuple, Part] = {}
@@ -119,7 +122,7 @@ def _part(path: str, edge_length: float) -> Part:
 def _run(task: ScanTask) -> str:
     part = _part(task.part_path, task.edge_length)
     scanner = Scanner.from_dict(task.scanner)
-    data = make_scan(part, scanner, ScanConfig(task.T, task.exposure_us), task.seed, task.scale)
+    data = make_scan(part, scanner, ScanConfig(task.T, task.exposure_us), task.seed, task.scale, task.setup_seed)
     tmp = task.path + ".partial.npz"
     np.savez_compressed(tmp, **data)
     os.replace(tmp, task.path)
@@ -128,8 +131,13 @@ def _run(task: ScanTask) -> str:
 
 def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | None = None, n_poses: int = 24,
                   exposures_us=EXPOSURES_US, seed: int = 0, scale: float = 0.5, edge_length: float = 1.0,
-                  workers: int = 1, progress: Callable[[str], None] | None = None) -> list[str]:
-    """Make (or complete) a dataset; returns the scan files. See the module docstring."""
+                  workers: int = 1, one_setup: bool = False,
+                  progress: Callable[[str], None] | None = None) -> list[str]:
+    """Make (or complete) a dataset; returns the scan files. See the module docstring.
+
+    ``one_setup``: one reality-twin setup per part (materials, tool marks, fixtures, room and
+    optics shared by all its scans, as when one physical part is scanned; pose error, LED drift
+    and noise still per scan). Default: every scan draws its own setup (DESIGN.md)."""
     scanner = scanner or Scanner.preset()
     out = Path(out)
     say = progress or (lambda m: None)
@@ -137,12 +145,15 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
     # pose numbering, so it is refused.
     settings = {"n_poses": n_poses, "exposures_us": [float(e) for e in exposures_us], "seed": seed,
                 "scale": scale, "edge_length": edge_length, "scanner": scanner.to_dict()}
+    if one_setup:  # absent otherwise, so that folders made before the option still resume
+        settings["one_setup"] = True
     out.mkdir(parents=True, exist_ok=True)
     stamp = out / "dataset.json"
     if stamp.exists():
         old = json.loads(stamp.read_text())
         if old != json.loads(json.dumps(settings)):
-            diff = sorted(k for k in settings if old.get(k) != json.loads(json.dumps(settings))[k])
+            new = json.loads(json.dumps(settings))
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             from vpp.errors import VppError
 
             raise VppError(f"{stamp}: this dataset was made with other settings ({', '.join(diff)}); "
@@ -156,13 +167,14 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         part.save_ply(folder / "mesh.ply")
+        setup = scan_seed(seed, name, -1, -1) if one_setup else None
         for k, T in enumerate(acquisition_poses(part, scanner, n_poses)):
             for e, exp in enumerate(exposures_us):
                 target = folder / f"scan_{k:03d}_{e}.npz"
                 if target.exists():
                     continue
                 tasks.append(ScanTask(str(path), name, edge_length, k, e, T, float(exp),
-                                      scan_seed(seed, name, k, e), scale, str(target), scanner.to_dict()))
+                                      scan_seed(seed, name, k, e), scale, str(target), scanner.to_dict(), setup))
     for stale in out.glob("*/*.partial.npz"):
         stale.unlink()
     done = sorted(str(p) for p in out.glob("*/scan_*.npz"))
