@@ -93,16 +93,16 @@ class RealityTwin(VirtualScanner):
                          scale=scale, noise=True)
 
     def build_scene(self, part: Part, config: ScanConfig, hr: bool = False) -> Scene:
-        if self.setup_seed is None:
-            scene = super().build_scene(part, config, hr)
-        else:
-            # the setup's terms draw from the setup's generator, in the same order in every scan
-            scene = Scene.build(part, self.scanner, config, self.terms, self.seed, hr=hr)
-            own = np.random.default_rng([self.seed, 7])
-            setup = np.random.default_rng([self.setup_seed, 7])
-            for term in self.terms:
-                scene = term.scene(scene, own if term.name in PER_SCAN else setup)
+        scene = super().build_scene(part, config, hr)
         return scene.replace(exposure_us=scene.exposure_us * self.exposure_factor)
+
+    def term_generators(self):
+        if self.setup_seed is None:
+            return super().term_generators()
+        # the setup's terms draw from the setup's generator, in the same order in every scan
+        own = super().term_generators()
+        setup = np.random.default_rng([self.setup_seed, 7])
+        return lambda term: own(term) if term.name in PER_SCAN else setup
 
     def describe(self) -> dict:
         return {"reality_twin": True, "seed": self.seed, "setup_seed": self.setup_seed, "terms": self.entries,

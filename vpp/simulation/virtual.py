@@ -103,10 +103,15 @@ class VirtualScanner:
 
     def build_scene(self, part: Part, config: ScanConfig, hr: bool = False) -> Scene:
         scene = Scene.build(part, self.scanner, config, self.terms, self.seed, hr=hr)
-        rng = np.random.default_rng([self.seed, 7])
+        generator = self.term_generators()
         for term in self.terms:
-            scene = term.scene(scene, rng)
+            scene = term.scene(scene, generator(term))
         return scene
+
+    def term_generators(self):
+        """term → the random generator its scene hook draws from (one per scan, in term order)."""
+        rng = np.random.default_rng([self.seed, 7])
+        return lambda term: rng
 
     def render_camera(self, scene: Scene, camera: str) -> tuple[np.ndarray, np.ndarray, CameraHits, tuple]:
         """Signal (K, P) of one camera's grid, its sample positions and hits, and the grid shape."""
