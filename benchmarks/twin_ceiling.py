@@ -62,6 +62,7 @@ def main() -> None:
     rows: dict[str, list] = {"another draw": [], "oracle > 0": [], "oracle >= 1/2": [], "oracle = 1": [],
                              "nominal simulation": []}
     per_part = {}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for name in args.parts:
         part = load_part(ROOT / "vpp" / "data" / "examples" / name / "part.step", edge_length=args.edge_length)
@@ -97,7 +98,6 @@ def main() -> None:
             rows[k] += part_rows[k]
         Path(args.out).with_suffix(".partial.json").write_text(json.dumps(per_part, indent=2) + "\n")
     report = {"settings": vars(args), "all": {k: mean_metrics(v) for k, v in rows.items()}, "per_part": per_part}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
     print(f"{'predictor':22}{'recall':>8}{'precision':>11}{'accuracy':>10}{'Fβ':>7}")
     for k, m in report["all"].items():

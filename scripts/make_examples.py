@@ -62,7 +62,7 @@ REQUIRED_COVERAGE = 0.95
 #: benchmarks/twin_reach.py PART` (rule: `required_from_reach`; measured values in
 #: benchmarks/results/twin_reach_PART.json). Glossy milled aluminium is acquired almost only where
 #: a pose sees it near its specular direction: the top faces fully, vertical faces, bores and the
-#: car's flanks and arches only in part (2.5-38 %), so 95 % of them is what no plan can acquire
+#: car's arches only in part (2.5-48 %), so 95 % of them is what no plan can acquire
 #: (the top-level default, 0.95, stays for specs added by hand).
 REQUIRED = {
     "pocket": {"top_flatness": 0.8, "pocket_floor_parallelism": 0.8, "pocket_profile": 0.05,
@@ -491,7 +491,6 @@ def make(name: str, out_dir: Path = OUT_DIR) -> dict:
     specs = roi(faces)
     for s in specs:
         s["required_coverage"] = REQUIRED[name][s["name"]]
-    for s in specs:
         for fid in s["faces"] + s.get("datums", []):
             f = faces.faces[fid - 1]
             if f.com[2] < 1e-6 and abs(f.normal[2]) > 0.999:

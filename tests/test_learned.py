@@ -127,8 +127,6 @@ def test_one_setup_dataset_shares_the_parts_setup(tmp_path):
     args = ["dataset", str(EXAMPLES / "stair" / "part.step"), "--out", str(out), "--poses", "2",
             "--exposures", "300", "--scale", "0.25", "--edge-length", "5", "--one-setup", "-q"]
     assert main(args + ["--scanner", str(tmp_path / "none.json")]) == 2  # a missing scanner file
-    from scenes import small_scanner
-
     scanner = tmp_path / "scanner.json"
     scanner.write_text(json.dumps(small_scanner().to_dict()))
     assert main(args + ["--scanner", str(scanner)]) == 0
