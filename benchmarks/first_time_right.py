@@ -5,7 +5,8 @@
 
 For each example part and its roi.json: a plan per coverage model (FOV-only, nominal simulation,
 learned when a model is available; ``MODEL:K`` plans with redundancy K, every counted triangle
-covered by K poses; ``MODEL@terms.json`` switches those physics terms on in the simulated model),
+covered by K poses; ``MODEL~R`` plans robust to R what-if setups (:mod:`vpp.planning.robust`, on
+``--shortlist`` views); ``MODEL@terms.json`` switches those physics terms on in the simulated model),
 then each plan executed under ``--draws`` seeded nuisance draws
 of the reality twin (every physics term on, :mod:`vpp.simulation.twin`; one setup per execution:
 the part's materials, tool marks, fixtures, the room and the optics are drawn once for all the
@@ -70,6 +71,8 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned", "simulated:2", "learned:2"],
                     help="coverage models, MODEL:K for redundancy K")
     ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--shortlist", type=int, default=24, help="views short-listed for MODEL~K (default 24)")
+    ap.add_argument("-v", "--verbose", action="store_true", help="the planner's progress")
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
@@ -89,6 +92,7 @@ def main() -> None:
             print(f"learned: skipped ({exc})")
             args.models = [m for m in args.models if m.split(":")[0] != "learned"]
     results = {}
+    say = (lambda m: print("  " + m, flush=True)) if args.verbose else None
     print(f"{'part':10}{'model':11}{'FTR':>8}{'poses':>7}{'extra':>7}{'plan s':>8}")
     for name in args.parts:
         ex = ROOT / "vpp" / "data" / "examples" / name
@@ -99,10 +103,12 @@ def main() -> None:
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
         for variant in args.models:
             spec, _, terms_path = variant.partition("@")
+            spec, _, robust = spec.partition("~")
             model, _, k = spec.partition(":")
             t0 = time.perf_counter()
             p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
-                     predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None))
+                     predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
+                     robust=int(robust or 0), shortlist=args.shortlist, progress=say)
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
@@ -132,6 +138,7 @@ def main() -> None:
                  # executions met after the extra poses (the rest ran out of the second plan's poses)
                  "finished_rate": float(np.mean(finished)),
                  "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
+                 "robust_setups": int(robust or 0), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
                  "faces": {str(f): {"required": req[f], "min": min(v), "mean": float(np.mean(v)),

@@ -196,12 +196,14 @@ def cmd_plan(args) -> int:
               "model": file_hash(args.model) if args.coverage == "learned" else None}
     if args.redundancy < 1:
         raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
+    if args.robust < 0 or args.shortlist < 1:
+        raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)
     inputs["terms"] = file_hash(args.terms)
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
-                  redundancy=args.redundancy, terms=terms,
+                  redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
                   robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
@@ -377,6 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--redundancy", type=int, default=1, metavar="K",
                    help="each counted ROI triangle must be covered by K chosen poses (or by every "
                         "candidate that covers it): a margin against what the model misses (default 1)")
+    p.add_argument("--robust", type=int, default=0, metavar="K",
+                   help="also meet every requirement under K what-if setups of the part, room and optics "
+                        "(full-physics scans of the short-listed views; slower; default 0: off)")
+    p.add_argument("--shortlist", type=int, default=24, metavar="N",
+                   help="views simulated under the what-if setups of --robust (default 24)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--scale", type=float, default=SIMULATED_SCALE,
                    help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")

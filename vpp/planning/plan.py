@@ -9,6 +9,8 @@
    ``simulated`` or ``learned``);
 4. the fewest poses such that every (spec, face) reaches its required coverage: an exact ILP with
    HiGHS started from a greedy solution (:mod:`vpp.planning.setcover`), bound and gap reported;
+   with ``robust=K`` (``--robust K``) under K what-if setups of the part, room and optics as well
+   (:mod:`vpp.planning.robust`), the worst case per face in ``solver["robust"]``;
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
    model with a robustness margin to ±1 mm pose error (:mod:`vpp.planning.refine`);
 6. the predicted per-face coverage of the final poses under every available model, and a status
@@ -102,7 +104,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          max_poses: int | None = None, seed: int = 0, robot=None, refine: bool = False,
          time_limit_s: float = 60.0, scale: float = SIMULATED_SCALE, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
-         inputs: dict | None = None, redundancy: int = 1, terms=()) -> Plan:
+         inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
+         shortlist: int = 24) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
     from vpp.planning.setcover import group_coverage, solve
 
@@ -135,9 +138,16 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         group_faces.append(f)
     positions = np.array([c.T_part_scanner[:3, 3] for c in cands]) if cands else np.empty((0, 3))
     cost = np.array([1e-3 * np.log(c.exposure_us) for c in cands]) if cands else None
+    robust_info = None
     if A is not None and A.shape[0]:
-        res = solve(A, part.areas[roi_idx], groups, cost=cost, positions=positions, time_limit=time_limit_s,
-                    redundancy=redundancy)
+        areas = part.areas[roi_idx]
+        rows = np.arange(A.shape[0])
+        A_opt, areas_opt, groups_opt = A, areas, groups
+        if robust:
+            A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
+                part, scanner, cands, roi_mask, A, areas, groups, cost, robust, shortlist, seed, scale, say)
+        res = solve(A_opt, areas_opt, groups_opt, cost=cost[rows], positions=positions[rows],
+                    time_limit=time_limit_s, redundancy=redundancy)
         chosen = list(res.chosen)
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
@@ -145,16 +155,21 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             keep: list[int] = []
             for _ in range(max_poses):
                 best = max((j for j in chosen if j not in keep), key=lambda j: (
-                    (group_coverage(A, part.areas[roi_idx], groups, keep + [j], redundancy)
-                     >= np.array([r for _, r in groups]) - 1e-9).sum(),
-                    group_coverage(A, part.areas[roi_idx], groups, keep + [j], redundancy).sum()))
+                    (group_coverage(A_opt, areas_opt, groups_opt, keep + [j], redundancy)
+                     >= np.array([r for _, r in groups_opt]) - 1e-9).sum(),
+                    group_coverage(A_opt, areas_opt, groups_opt, keep + [j], redundancy).sum()))
                 keep.append(best)
             say(f"the optimum needs {len(chosen)} poses; keeping {max_poses} (--max-poses)")
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
                   "redundancy": int(redundancy)}
-        unmet_groups = set(res.unmet)
+        if robust_info is not None:
+            robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
+                                              group_faces, redundancy))
+            solver["robust"] = robust_info
+        chosen = [int(rows[j]) for j in chosen]
+        unmet_groups = {g for g in res.unmet if g < len(groups)}
         best = group_coverage(A, part.areas[roi_idx], groups, range(A.shape[0]))
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}
     else:
@@ -207,6 +222,37 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         specs.append(spec)
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
+
+
+def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say):
+    """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
+    rows of the base matrix beside their K what-if setups' matrices."""
+    from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
+    from vpp.planning.setcover import greedy_cover
+
+    first = greedy_cover(A, areas, groups, cost=cost)
+    views = set(shortlist_views(A, areas, groups, cands, int(n_views), first))
+    rows = np.array([i for i, c in enumerate(cands) if c.view in views], np.int64)
+    say(f"robust: {len(views)} short-listed views ({len(rows)} candidate scans) under {k} what-if setups")
+    seeds = scenario_seeds(seed, k)
+    S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say)
+    A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups)
+    return A_opt, areas_opt, groups_opt, rows, {"setups": int(k), "setup_seeds": seeds, "views": len(views),
+                                                "candidates": int(len(rows))}
+
+
+def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redundancy) -> dict:
+    """Per face, the chosen poses' coverage under each what-if setup (worst, mean) and the setups
+    under which no short-listed pose set meets the face's requirement (left out of the ILP)."""
+    from vpp.planning.setcover import group_coverage
+
+    cov = group_coverage(A, areas, groups, chosen, redundancy).reshape(-1, n_base)[1:]   # (K, n_groups)
+    faces = {}
+    for g, f in enumerate(group_faces):
+        faces[str(f)] = {"worst": float(cov[:, g].min()) if len(cov) else None,
+                         "mean": float(cov[:, g].mean()) if len(cov) else None,
+                         "setups_unreachable": [int(u // n_base) - 1 for u in unmet if u >= n_base and u % n_base == g]}
+    return {"faces": faces}
 
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,

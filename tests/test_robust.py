@@ -1,0 +1,115 @@
+"""Scenario-robust planning (vpp.planning.robust): the short list, the stacked ILP, and a plan that
+holds under each of its what-if setups."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy import sparse
+
+from scenes import box_mesh, make_part
+from vpp.planning.candidates import Candidate, generate_candidates
+from vpp.planning.plan import plan
+from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
+from vpp.planning.roi import parse_roi
+from vpp.planning.setcover import group_coverage, solve
+from vpp.simulation.part import Part
+from vpp.simulation.scanner import Scanner
+
+
+def _cands(views):
+    return [Candidate(np.eye(4), 500.0, "cap", 200.0, 0.0, int(v)) for v in views]
+
+
+def test_shortlist_starts_with_the_given_plan_then_takes_each_faces_best_in_turn():
+    # 6 candidates (views 0,0,1,2,3,4), 4 triangles of area 1; face A = {0, 1}, face B = {2, 3}
+    A = sparse.csr_matrix(np.array([
+        [1, 0, 0, 0],   # view 0: half of A
+        [1, 1, 0, 0],   # view 0 (another exposure): all of A
+        [0, 0, 1, 0],   # view 1: half of B
+        [1, 0, 1, 1],   # view 2: half of A, all of B
+        [0, 0, 0, 0],   # view 3: nothing
+        [0, 1, 0, 0],   # view 4: half of A
+    ], bool))
+    groups = [(np.array([0, 1]), 0.5), (np.array([2, 3]), 0.5)]
+    c = _cands([0, 0, 1, 2, 3, 4])
+    # B has fewer covering views (1, 2) than A (0, 2, 4): B picks first, then A, alternately
+    assert shortlist_views(A, np.ones(4), groups, c, 10) == [2, 0, 1, 4]
+    assert shortlist_views(A, np.ones(4), groups, c, 2) == [2, 0]
+    # the given plan's candidates (5 and 2: views 4 and 1) come first, once each; view 3 covers
+    # nothing and is never listed
+    assert shortlist_views(A, np.ones(4), groups, c, 10, first=[5, 5, 2]) == [4, 1, 2, 0]
+
+
+def test_stacked_instance_is_solved_exactly_for_every_setup_at_once():
+    """The robust ILP's answer equals brute force over 'every block meets every group'."""
+    rng = np.random.default_rng(3)
+    n_c, n_t, k = 7, 30, 3
+    areas = rng.uniform(0.5, 2.0, n_t)
+    groups = [(np.arange(0, 15), 0.6), (np.arange(15, 30), 0.5)]
+    base = sparse.csr_matrix(rng.random((n_c, n_t)) < 0.35)
+    setups = [sparse.csr_matrix((rng.random((n_c, n_t)) < 0.3) & base.toarray()) for _ in range(k)]
+    A_all, areas_all, groups_all = stack(base, setups, areas, groups)
+    assert A_all.shape == (n_c, (k + 1) * n_t) and len(groups_all) == (k + 1) * len(groups)
+    res = solve(A_all, areas_all, groups_all)
+
+    sizes = [len(s) for n in range(n_c + 1) for s in itertools.combinations(range(n_c), n)
+             if all(_block_ok(M, areas, groups, s, res.unmet, b) for b, M in enumerate([base] + setups))]
+    assert len(res.chosen) == min(sizes)
+    for b, M in enumerate([base] + setups):
+        assert _block_ok(M, areas, groups, res.chosen, res.unmet, b)
+
+
+def _block_ok(M, areas, groups, chosen, unmet, b):
+    cov = group_coverage(M, areas, groups, list(chosen))
+    return all(cov[g] >= r - 1e-6 or b * len(groups) + g in unmet for g, (_, r) in enumerate(groups))
+
+
+@pytest.fixture(scope="module")
+def box():
+    v, t = box_mesh([-30, -20, 0], [30, 20, 25], subdivisions=3)
+    part = make_part([(v, t)])
+    n = part.normals
+    fid = 1 + np.argmax(np.stack([n[:, 2], -n[:, 2], n[:, 0], -n[:, 0], n[:, 1], -n[:, 1]], 1), axis=1)
+    return Part(part.vertices, part.triangles, fid.astype(np.int64), {1: "top", 2: "bottom"}, name="box")
+
+
+OPTS = dict(n_cap=10, standoffs=(220.0,), normals_per_face=1, rolls_deg=(0.0,), exposures_us=(400.0, 1600.0))
+
+
+def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box):
+    """The chosen poses, re-scanned under the plan's own what-if setups, meet what the ILP was
+    asked for; the report's worst case is that coverage (the candidates' rows map back right)."""
+    scanner = Scanner.preset()
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1], "required_coverage": 0.5},
+                               {"name": "side", "type": "perpendicularity", "faces": [3], "datums": [1],
+                                "required_coverage": 0.2}]}, box)
+    p = plan(box, roi, scanner, coverage="simulated", candidate_options=OPTS, scale=0.15, robust=2, shortlist=5)
+    info = p.solver["robust"]
+    assert info["setups"] == 2 and info["setup_seeds"] == scenario_seeds(0, 2) and info["views"] <= 5
+    cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
+    chosen = [cands[q.candidate] for q in p.poses]
+    assert [c.exposure_us for c in chosen] == [q.exposure_us for q in p.poses]
+    mats = scenario_matrices(box, scanner, chosen, roi.mask(box), info["setup_seeds"], scale=0.15)
+    roi_idx = np.flatnonzero(roi.mask(box))
+    for f, r in ((1, 0.5), (3, 0.2)):
+        cols = np.flatnonzero(box.face_ids[roi_idx] == f)
+        worst = min(group_coverage(M, box.areas[roi_idx], [(cols, r)], range(len(chosen)))[0] for M in mats)
+        assert worst == pytest.approx(info["faces"][str(f)]["worst"], abs=1e-12)
+        if not info["faces"][str(f)]["setups_unreachable"]:
+            assert worst >= r - 1e-6
+    # the what-if setups are the planner's own: not an execution's, and another seed, other setups
+    assert min(scenario_seeds(0, 2)) > 10_000 * 1000 and set(scenario_seeds(1, 2)).isdisjoint(scenario_seeds(0, 2))
+
+
+def test_cli_rejects_a_negative_setup_count(box, tmp_path):
+    import json
+
+    from vpp.cli import main
+    from vpp.simulation.plyio import write_mesh_ply
+
+    mesh, r = tmp_path / "box.ply", tmp_path / "roi.json"
+    write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
+    r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
+    assert main(["plan", str(mesh), "--roi", str(r), "--robust", "-1", "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert not (tmp_path / "o").exists()

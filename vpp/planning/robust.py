@@ -1,0 +1,136 @@
+"""Plans that hold under the setup's spread: scenario-robust set covering (``--robust K``).
+
+A coverage model predicts one outcome per scan; the shop floor gives another each time the part is
+fixtured: one batch of milled aluminium is glossier or darker than the CAD's material, tool marks
+run another way, the room is brighter, the optics are focused a little off, a clamp sits where it
+sits. A plan with the fewest poses under one prediction leaves no margin, so a face that the model
+says is just covered is short as soon as the setup is less kind (the first-time-right benchmark
+measured this: nominal plans met every spec in 0 of 20 twin executions, each face in 15–85 %).
+
+``--robust K`` plans against K *what-if setups* as well: each is the virtual scanner with every
+physics term on, its parameters drawn from the nuisance distribution of
+:mod:`vpp.simulation.twin` (materials per face, micro-geometry, ambient light, lens distortion,
+inter-reflection, defocus, subsurface, fixtures; DESIGN.md's list), one draw per setup shared by all
+the poses of that setup, as one execution shares them. Every requirement must then hold under the
+base model *and* under each of the K setups: the set-cover ILP of :mod:`vpp.planning.setcover`
+with K + 1 blocks of columns, one per setup (scenario-based robust optimisation; with K setups
+drawn at random, a plan that holds in all of them fails a new setup with probability about
+1/(K + 1) per binding requirement).
+
+The setups' seeds are the planner's own (:func:`scenario_seeds`), disjoint from any execution's.
+This is a calibrated prior: the planner knows the distribution of reality's nuisance but not the
+draw of a given execution; with a real scanner the distribution is what ``vpp diagnose`` fits
+over a shop's recordings. The robot's pose error is left out of the setups: recordings are
+registered to the part (ICP) before they are labelled, so the scenario scans are labelled at their
+nominal pose, and the refinement step (``--refine``) handles the ±1 mm margin.
+
+Cost: each what-if scan is a full reality-twin scan (traced once per view for all its exposures),
+so the setups are simulated only on a *short list* of views (:func:`shortlist_views`): the base
+model's greedy plan and, round-robin over the required faces, the views the base model ranks best
+on each face. ``views`` × K twin scans, ~3 s each at scale 0.25 on this 2-core machine.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Callable
+
+import numpy as np
+from scipy import sparse
+
+from vpp.coverage.label import covered_triangles_sets
+from vpp.coverage.visibility import visible
+from vpp.planning.candidates import Candidate
+from vpp.simulation.part import Part
+from vpp.simulation.scanner import Scanner
+from vpp.simulation.twin import RealityTwin
+
+#: Offset of the planner's what-if seeds: execution draws (benchmarks, datasets) use small seeds.
+SEED_BASE = 900_000_000
+
+
+def scenario_seeds(seed: int, k: int) -> list[int]:
+    """The setup seeds of the K what-if setups of a plan with ``seed`` (disjoint from executions)."""
+    return [SEED_BASE + 100_000 * (int(seed) % 1000) + 1000 * s for s in range(int(k))]
+
+
+def shortlist_views(A: sparse.csr_matrix, areas: np.ndarray, groups, candidates: list[Candidate],
+                    n_views: int, first=()) -> list[int]:
+    """Up to ``n_views`` view ids: those of ``first`` (e.g. the base model's greedy plan), then,
+    round-robin over the groups (faces with fewer covering views first), each group's next best
+    view by the fraction of its face that the view's best candidate covers under the base model.
+    Views that cover nothing required are never listed."""
+    A = sparse.csr_matrix(A, dtype=float)
+    n_g = len(groups)
+    W = np.zeros((A.shape[1], n_g))
+    for g, (idx, _) in enumerate(groups):
+        total = areas[idx].sum()
+        if total > 0:
+            W[idx, g] = areas[idx] / total
+    frac = np.asarray(A @ W)                         # (n_candidates, n_groups)
+    views = np.array([c.view for c in candidates])
+    ids = np.unique(views)
+    best = np.zeros((len(ids), n_g))
+    np.maximum.at(best, np.searchsorted(ids, views), frac)
+    picked: list[int] = []
+    for v in dict.fromkeys(int(candidates[j].view) for j in first):
+        if len(picked) < n_views:
+            picked.append(v)
+    ranked = [[int(ids[i]) for i in np.argsort(-best[:, g], kind="stable") if best[i, g] > 0] for g in range(n_g)]
+    by_need = sorted(range(n_g), key=lambda g: (len(ranked[g]), g))
+    while len(picked) < n_views and any(ranked):
+        for g in by_need:
+            while ranked[g] and ranked[g][0] in picked:
+                ranked[g].pop(0)
+            if ranked[g] and len(picked) < n_views:
+                picked.append(ranked[g].pop(0))
+    return picked
+
+
+def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
+                      setup_seeds, scale: float = 0.25, samples: int = 4,
+                      progress: Callable[[str], None] | None = None) -> list[sparse.csr_matrix]:
+    """One (n_candidates, n_roi_triangles) bool matrix per what-if setup: the ROI triangles that
+    the virtual scanner with that setup's physics terms acquires from each candidate (labelled at
+    the nominal pose, ε_d; pose error excluded, see the module docstring)."""
+    say = progress or (lambda m: None)
+    roi_idx = np.flatnonzero(roi_mask)
+    col = np.full(part.n_triangles, -1, np.int64)
+    col[roi_idx] = np.arange(len(roi_idx))
+    by_view: dict[int, list[int]] = defaultdict(list)
+    for i, c in enumerate(candidates):
+        by_view[c.view].append(i)
+    out = []
+    n_done, n_all = 0, len(by_view) * len(setup_seeds)
+    for s, setup in enumerate(setup_seeds):
+        rows, cols = [], []
+        for view, members in by_view.items():
+            cfg = candidates[members[0]].config()
+            vis = visible(part, scanner, cfg, mask=roi_mask)
+            if (vis & roi_mask).any():
+                twin = RealityTwin(scanner, seed=int(setup) + 1 + int(view), scale=scale, samples=samples,
+                                   exclude=("pose_error",), setup_seed=int(setup))
+                scans = twin.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
+                covs = covered_triangles_sets(part, [cfg.to_part(sc.points) for sc in scans], mask=vis & roi_mask)
+                for i, cov in zip(members, covs):
+                    c = col[np.flatnonzero(cov & roi_mask)]
+                    rows.append(np.full(len(c), i))
+                    cols.append(c)
+            n_done += 1
+            if n_done % 10 == 0 or n_done == n_all:
+                say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})")
+        r = np.concatenate(rows) if rows else np.empty(0, np.int64)
+        c = np.concatenate(cols) if cols else np.empty(0, np.int64)
+        out.append(sparse.csr_matrix((np.ones(len(r), bool), (r, c)), shape=(len(candidates), len(roi_idx))))
+    return out
+
+
+def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.ndarray, groups):
+    """The robust set-cover instance: columns = the base matrix's then each setup's, areas tiled,
+    groups repeated per block with their columns offset (the base groups first, in order)."""
+    n = A.shape[1]
+    blocks = [sparse.csr_matrix(A, dtype=bool)] + [sparse.csr_matrix(S, dtype=bool) for S in scenarios]
+    A_all = sparse.hstack(blocks, format="csr")
+    areas_all = np.tile(np.asarray(areas, float), len(blocks))
+    groups_all = [(np.asarray(idx) + b * n, r) for b in range(len(blocks)) for idx, r in groups]
+    return A_all, areas_all, groups_all
