@@ -77,7 +77,7 @@ def box():
 OPTS = dict(n_cap=10, standoffs=(220.0,), normals_per_face=1, rolls_deg=(0.0,), exposures_us=(400.0, 1600.0))
 
 
-def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box):
+def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_path):
     """The chosen poses, re-scanned under the plan's own what-if setups, meet what the ILP was
     asked for; the report's worst case is that coverage (the candidates' rows map back right)."""
     scanner = Scanner.preset()
@@ -98,6 +98,11 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box):
         assert worst == pytest.approx(info["faces"][str(f)]["worst"], abs=1e-12)
         if not info["faces"][str(f)]["setups_unreachable"]:
             assert worst >= r - 1e-6
+    from vpp.planning.report import write_report
+
+    write_report(tmp_path, box, scanner, p, roi.mask(box))
+    page = (tmp_path / "report.html").read_text()
+    assert "worst of 2 what-if setups" in page and f"3: {info['faces']['3']['worst']:.0%}" in page
     # the what-if setups are the planner's own: not an execution's, and another seed, other setups
     assert min(scenario_seeds(0, 2)) > 10_000 * 1000 and set(scenario_seeds(1, 2)).isdisjoint(scenario_seeds(0, 2))
 

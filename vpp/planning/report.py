@@ -3,7 +3,7 @@
 ``report.html`` shows the part coloured by predicted coverage (ROI faces covered / not covered,
 other faces grey), the poses as frusta (the measurement volume of each pose and the line from the
 scanner to the middle of its range), the per-spec table (required and predicted coverage under
-each model, status and reason) and the pose table (pose, exposure, joints). It needs no network
+each model, with ``--robust`` the worst of its what-if setups, status and reason) and the pose table (pose, exposure, joints). It needs no network
 and no script: everything is inline.
 """
 
@@ -77,11 +77,15 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     b64 = base64.b64encode(png).decode("ascii")
     e = html.escape
     rows = []
+    robust = plan.solver.get("robust")
     for s in plan.specs:
         cells = []
         for m in ("learned", "simulated", "fov"):
             pred = s["predicted"].get(m)
             cells.append("—" if not pred else ", ".join(f"{f}: {v:.0%}" for f, v in pred.items()))
+        if robust:
+            worst = {str(f): robust["faces"].get(str(f), {}).get("worst") for f in s["faces"]}
+            cells.append(", ".join(f"{f}: {'—' if v is None else f'{v:.0%}'}" for f, v in worst.items()))
         badge = {"ok": "ok", "unmet": "unmet", "unreachable": "unreachable"}.get(s["status"], s["status"])
         rows.append(f"<tr class='{badge}'><td>{e(s['name'])}</td><td>{e(', '.join(map(str, s['faces'])))}</td>"
                     f"<td>{s['required_coverage']:.0%}</td>" + "".join(f"<td>{e(c)}</td>" for c in cells)
@@ -95,6 +99,7 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
                          f"<td>{axis[0]:.3f}, {axis[1]:.3f}, {axis[2]:.3f}</td><td>{p.exposure_us:.0f}</td>"
                          f"<td>{joints}</td></tr>")
     solver = plan.solver
+    robust_th = f"<th>worst of {robust['setups']} what-if setups</th>" if robust else ""
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
@@ -114,7 +119,7 @@ Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.</p>
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
 <img id="coverage" alt="part coloured by predicted coverage with the poses as frusta" src="data:image/png;base64,{b64}">
 <h2>Specifications</h2>
-<table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th><th>status</th></tr>
+<table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th>{robust_th}<th>status</th></tr>
 {''.join(rows)}</table>
 <h2>Poses (scanning order)</h2>
 <table><tr><th>#</th><th>position (mm)</th><th>viewing axis</th><th>exposure (µs)</th><th>joints (°)</th></tr>
