@@ -44,6 +44,16 @@ def box_mesh(lo, hi, subdivisions: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
+def faced_box(subdivisions: int = 3) -> Part:
+    """A 60 x 40 x 25 mm box standing on z = 0, split into its 6 faces (ids 1..6: +z, -z, +x, -x,
+    +y, -y), faces 1 and 2 named "top" and "bottom"."""
+    v, t = box_mesh([-30, -20, 0], [30, 20, 25], subdivisions=subdivisions)
+    part = make_part([(v, t)])
+    n = part.normals
+    fid = 1 + np.argmax(np.stack([n[:, 2], -n[:, 2], n[:, 0], -n[:, 0], n[:, 1], -n[:, 1]], 1), axis=1)
+    return Part(part.vertices, part.triangles, fid.astype(np.int64), {1: "top", 2: "bottom"}, name="box")
+
+
 def make_part(pieces: list[tuple[np.ndarray, np.ndarray]], name: str = "scene") -> Part:
     """Concatenate meshes into one Part, piece k getting face id k + 1."""
     verts, tris, fids, offset = [], [], [], 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import EXAMPLES
-from scenes import box_mesh, make_part
+from scenes import faced_box
 from vpp.cli import main
 from vpp.planning.plan import plan
 from vpp.planning.roi import parse_roi
@@ -19,13 +19,7 @@ from vpp.simulation.scanner import Scanner
 @pytest.fixture(scope="module")
 def box():
     """A 60 x 40 x 25 mm box standing on z = 0, split into its 6 faces (ids 1..6 by normal)."""
-    v, t = box_mesh([-30, -20, 0], [30, 20, 25], subdivisions=3)
-    part = make_part([(v, t)])
-    n = part.normals
-    fid = 1 + np.argmax(np.stack([n[:, 2], -n[:, 2], n[:, 0], -n[:, 0], n[:, 1], -n[:, 1]], 1), axis=1)
-    from vpp.simulation.part import Part
-
-    return Part(part.vertices, part.triangles, fid.astype(np.int64), {1: "top", 2: "bottom"}, name="box")
+    return faced_box()
 
 
 OPTS = dict(n_cap=12, standoffs=(200.0, 240.0), normals_per_face=1, rolls_deg=(0.0,), exposures_us=(150.0, 400.0))

@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 from scipy import sparse
 
-from scenes import box_mesh, make_part
+from scenes import faced_box
 from vpp.planning.candidates import Candidate, generate_candidates
 from vpp.planning.plan import plan
 from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
 from vpp.planning.roi import parse_roi
 from vpp.planning.setcover import group_coverage, solve
-from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 
 
@@ -67,11 +66,8 @@ def _block_ok(M, areas, groups, chosen, unmet, b):
 
 @pytest.fixture(scope="module")
 def box():
-    v, t = box_mesh([-30, -20, 0], [30, 20, 25], subdivisions=3)
-    part = make_part([(v, t)])
-    n = part.normals
-    fid = 1 + np.argmax(np.stack([n[:, 2], -n[:, 2], n[:, 0], -n[:, 0], n[:, 1], -n[:, 1]], 1), axis=1)
-    return Part(part.vertices, part.triangles, fid.astype(np.int64), {1: "top", 2: "bottom"}, name="box")
+    """A 60 x 40 x 25 mm box standing on z = 0, split into its 6 faces (ids 1..6 by normal)."""
+    return faced_box()
 
 
 OPTS = dict(n_cap=10, standoffs=(220.0,), normals_per_face=1, rolls_deg=(0.0,), exposures_us=(400.0, 1600.0))
