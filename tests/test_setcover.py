@@ -260,3 +260,27 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
     monkeypatch.setattr(S, "CORE_PER_STEP", 3)
     r = solve(A, np.ones(14), [(np.arange(14), 1.0)])
     assert sorted(r.chosen) == [0, 1] and r.greedy_size == 3 and r.status == "optimal"  # meets the area bound
+
+
+@pytest.mark.parametrize("redundancy", [1, 2])
+def test_two_for_one_search_shrinks_greedy_plans_and_stays_feasible(redundancy):
+    """On random instances the 2-for-1 local search never breaks a requirement, never adds a
+    pose, never goes below the optimum, and finds a smaller plan where greedy was one too many."""
+    from vpp.planning.setcover import _check, _covered_by, _feasible, _greedy, _reduce, _two_for_one
+
+    shrunk = 0
+    for seed in range(150):
+        rng = np.random.default_rng(seed)
+        A = rng.random((8, 12)) < 0.35
+        groups = [(np.arange(6), 1.0), (np.arange(6, 12), 0.75)]
+        model = _reduce(*_check(A, np.ones(12), groups)[:3], redundancy=redundancy)
+        if not model.active.any():
+            continue
+        greedy = _greedy(model, None)
+        local = _two_for_one(model, greedy)
+        assert _feasible(model, _covered_by(model, local)) and len(local) <= len(greedy)
+        opt = brute_force(A, np.ones(12), groups, redundancy=redundancy)
+        if opt is not None and not model.unmet:
+            assert len(local) >= len(opt)
+        shrunk += len(local) < len(greedy)
+    assert shrunk >= 3

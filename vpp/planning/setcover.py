@@ -35,7 +35,8 @@ drop out (their y is 0). What is left are the cells of the arrangement of the ca
 patches: 100k triangles under 500 random disk-shaped patches leave about 12.7k elements.
 
 **Solving.** A greedy solution (largest capped, requirement-normalised gain first, then redundant
-poses removed) gives an upper bound; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
+poses removed, then pairs of poses replaced by one candidate while one can: a 2-for-1 local
+search) gives an upper bound; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
 the pose count alone (an integral objective, which HiGHS uses to prune) under a time limit, and
 the tie-break cost is applied afterwards by swapping chosen poses for cheaper ones that keep
 every requirement met. Candidates whose coverage rows repeat another's are dropped from the ILP
@@ -429,8 +430,8 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     W = W[:, used]
     Bt = model.B[:, used].T.tocsr().astype(float)           # (n_e, n_c)
     area_bound = _area_bound(model, Bt, W, act)
-    best, best_status = _cheaper_swaps(model, greedy, c_x), "greedy"
-    if greedy_len <= area_bound:
+    best, best_status = _cheaper_swaps(model, _two_for_one(model, greedy), c_x), "greedy"
+    if len(best) <= area_bound:
         return finish(best, "optimal", area_bound)
     core = sorted(runners_up | set(greedy))
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
@@ -516,6 +517,40 @@ def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndar
     ok = best > 0
     k = np.ceil(model.required[act][ok] / best[ok] - 1e-9)
     return float(k.max()) if k.size else 0.0
+
+
+def _two_for_one(model: _Model, chosen: list[int]) -> list[int]:
+    """Local search below a heuristic plan: while two chosen poses can be replaced by one
+    candidate with every requirement still met, do it (one pose fewer each time). For each pair
+    left out, one sparse product scores every candidate at once: the area of each active group
+    that the candidate would complete (elements one pose short of their k_e that it covers)."""
+    chosen = list(chosen)
+    act = np.flatnonzero(model.active)
+    if len(chosen) < 2 or not act.size:
+        return chosen
+    B = model.B.tocsr()
+    Bf = B.astype(float)
+    W = model.W[act]
+    req = model.required[act]
+    improved = True
+    while improved and len(chosen) >= 2:
+        improved = False
+        for a in range(len(chosen)):
+            for b in range(a + 1, len(chosen)):
+                rest = [k for i, k in enumerate(chosen) if i not in (a, b)]
+                count = np.asarray(B[rest].sum(axis=0)).ravel() if rest else np.zeros(B.shape[1])
+                have = W @ (count >= model.need).astype(float)
+                short = (count == model.need - 1).astype(float)          # one pose short
+                gain = np.asarray((Bf @ sp.diags(short) @ W.T).todense())  # (n_c, n_active)
+                ok = np.flatnonzero(np.all(have[None, :] + gain >= req[None, :] - 1e-9, axis=1))
+                ok = [int(j) for j in ok if j not in rest]
+                if ok:
+                    chosen = rest + [ok[0]]
+                    improved = True
+                    break
+            if improved:
+                break
+    return chosen
 
 
 def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[int]:
