@@ -134,6 +134,10 @@ def main() -> None:
                             break
                 extras.append(extra)
                 finished.append(done)
+                if say:
+                    say(f"execution {draw + 1}/{args.draws}: {'first time right' if ftr[-1] else 'short'}"
+                        + ("" if ftr[-1] else f", {extra} extra poses, {'finished' if done else 'unfinished'}")
+                        + f" (so far {np.mean(ftr):.0%} first time right)")
             r = {"ftr_rate": float(np.mean(ftr)), "poses": len(poses), "extra_poses_mean": float(np.mean(extras)),
                  # executions met after the extra poses (the rest ran out of the second plan's poses)
                  "finished_rate": float(np.mean(finished)),
