@@ -94,10 +94,14 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
         assert worst == pytest.approx(info["faces"][str(f)]["worst"], abs=1e-12)
         if not info["faces"][str(f)]["setups_unreachable"]:
             assert worst >= r - 1e-6
+    met = [all(group_coverage(M, box.areas[roi_idx], [(np.flatnonzero(box.face_ids[roi_idx] == f), r)],
+                              range(len(chosen)))[0] >= r - 1e-9 for f, r in ((1, 0.5), (3, 0.2))) for M in mats]
+    assert info["setups_met"] == sum(met) and info["setups_met_share"] == pytest.approx(sum(met) / 2)
     from vpp.planning.report import write_report
 
     write_report(tmp_path, box, scanner, p, roi.mask(box))
     page = (tmp_path / "report.html").read_text()
+    assert f"met in {info['setups_met']} of 2 what-if setups" in page
     assert "worst of 2 what-if setups" in page and f"3: {info['faces']['3']['worst']:.0%}" in page
     # the what-if setups are the planner's own: not an execution's, and another seed, other setups
     assert min(scenario_seeds(0, 2)) > 10_000 * 1000 and set(scenario_seeds(1, 2)).isdisjoint(scenario_seeds(0, 2))

@@ -243,16 +243,20 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
 
 def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redundancy) -> dict:
     """Per face, the chosen poses' coverage under each what-if setup (worst, mean) and the setups
-    under which no short-listed pose set meets the face's requirement (left out of the ILP)."""
+    under which no short-listed pose set meets the face's requirement (left out of the ILP); the
+    setups in which the plan meets every requirement (count and share)."""
     from vpp.planning.setcover import group_coverage
 
     cov = group_coverage(A, areas, groups, chosen, redundancy).reshape(-1, n_base)[1:]   # (K, n_groups)
+    req = np.array([r for _, r in groups[:n_base]])
     faces = {}
     for g, f in enumerate(group_faces):
         faces[str(f)] = {"worst": float(cov[:, g].min()) if len(cov) else None,
                          "mean": float(cov[:, g].mean()) if len(cov) else None,
                          "setups_unreachable": [int(u // n_base) - 1 for u in unmet if u >= n_base and u % n_base == g]}
-    return {"faces": faces}
+    # the plan's own estimate of its first-time-right rate: the share of its setups it meets in full
+    met = (cov >= req[None, :] - 1e-9).all(axis=1) if len(cov) else np.zeros(0, bool)
+    return {"faces": faces, "setups_met": int(met.sum()), "setups_met_share": float(met.mean()) if len(met) else None}
 
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,

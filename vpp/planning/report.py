@@ -100,6 +100,9 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
                          f"<td>{joints}</td></tr>")
     solver = plan.solver
     robust_th = f"<th>worst of {robust['setups']} what-if setups</th>" if robust else ""
+    robust_line = (f" Every requirement is met in {robust['setups_met']} of {robust['setups']} what-if setups "
+                   f"of the part, room and optics ({robust['views']} views simulated)."
+                   if robust and "setups_met" in robust else "")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
@@ -113,7 +116,7 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.unmet td:last-child, tr.unreac
 <p>{len(plan.poses)} poses, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
 solver {e(str(solver.get('status')))}, objective {solver.get('objective')}, bound {solver.get('bound')},
 gap {solver.get('gap')}, {solver.get('seconds_total', 0):.1f} s in all.
-Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.</p>
+Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}</p>
 <p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
 <span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
