@@ -71,6 +71,7 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned", "simulated:2", "learned:2"],
                     help="coverage models, MODEL:K for redundancy K")
     ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--max-poses", type=int, default=None, help="the planner's pose budget (default none)")
     ap.add_argument("--shortlist", type=int, default=24, help="views short-listed for MODEL~K (default 24)")
     ap.add_argument("-v", "--verbose", action="store_true", help="the planner's progress")
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
@@ -108,7 +109,7 @@ def main() -> None:
             t0 = time.perf_counter()
             p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
                      predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
-                     robust=int(robust or 0), shortlist=args.shortlist, progress=say)
+                     robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses)
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
@@ -142,7 +143,8 @@ def main() -> None:
                  # executions met after the extra poses (the rest ran out of the second plan's poses)
                  "finished_rate": float(np.mean(finished)),
                  "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
-                 "robust_setups": int(robust or 0), "shortlist": args.shortlist if robust else None,
+                 "robust_setups": int(robust or 0), "max_poses": args.max_poses,
+                 "setups_met": p.solver.get("robust", {}).get("setups_met"), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
                  "faces": {str(f): {"required": req[f], "min": min(v), "mean": float(np.mean(v)),

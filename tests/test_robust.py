@@ -118,3 +118,38 @@ def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
     assert main(["plan", str(mesh), "--roi", str(r), "--robust", "-1", "--out", str(tmp_path / "o"), "-q"]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
+    scanner = Scanner.preset()
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.6},
+                               {"name": "ends", "type": "parallelism", "faces": [3, 4], "required_coverage": 0.2}]},
+                    box)
+    kw = dict(coverage="simulated", candidate_options=OPTS, scale=0.15, robust=2, shortlist=5)
+    full = plan(box, roi, scanner, **kw)
+    assert len(full.poses) >= 2
+    cut = plan(box, roi, scanner, max_poses=1, **kw)
+    pool = sorted(q.candidate for q in full.poses)
+    kept = sorted(q.candidate for q in cut.poses)
+    assert len(kept) == 1 and set(kept) <= set(pool)
+    cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
+    mats = scenario_matrices(box, scanner, [cands[i] for i in pool], roi.mask(box),
+                             full.solver["robust"]["setup_seeds"], scale=0.15)
+    roi_idx = np.flatnonzero(roi.mask(box))
+    groups = [(np.flatnonzero(box.face_ids[roi_idx] == f), r) for f, r in ((1, 0.6), (3, 0.2), (4, 0.2))]
+
+    from vpp.planning.matrix import coverage_matrix
+
+    blocks = [coverage_matrix(box, scanner, [cands[i] for i in pool], roi.mask(box), "simulated", scale=0.15)] + mats
+
+    def score(rows):  # what the budget maximises, in order: blocks met in full, requirements met, coverage
+        cov = [group_coverage(M, box.areas[roi_idx], groups, rows) for M in blocks]
+        ok = [c >= [r - 1e-9 for _, r in groups] for c in cov]
+        return sum(o.all() for o in ok), sum(int(o.sum()) for o in ok), round(float(sum(c.sum() for c in cov)), 9)
+
+    each = [score([k]) for k in range(len(pool))]
+    assert len(set(each)) > 1                     # the choice matters on this instance
+    assert score([pool.index(kept[0])]) == max(each)
+    assert cut.solver["robust"]["setups_met"] == sum(
+        all(group_coverage(M, box.areas[roi_idx], groups, [pool.index(i) for i in kept]) >= [r - 1e-9 for _, r in groups])
+        for M in mats)

@@ -151,14 +151,18 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         chosen = list(res.chosen)
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
-            # (greedy on the optimum's own poses), in their scanning order.
+            # (greedy on the optimum's own poses), in their scanning order; under --robust, first
+            # the most what-if setups met in full (the blocks of groups_opt), then requirements.
             keep: list[int] = []
+            need = np.array([r for _, r in groups_opt]) - 1e-9
+
+            def score(sel):
+                cov = group_coverage(A_opt, areas_opt, groups_opt, sel, redundancy)
+                ok = cov >= need
+                return int(ok.reshape(-1, len(groups)).all(axis=1).sum()), int(ok.sum()), float(cov.sum())
+
             for _ in range(max_poses):
-                best = max((j for j in chosen if j not in keep), key=lambda j: (
-                    (group_coverage(A_opt, areas_opt, groups_opt, keep + [j], redundancy)
-                     >= np.array([r for _, r in groups_opt]) - 1e-9).sum(),
-                    group_coverage(A_opt, areas_opt, groups_opt, keep + [j], redundancy).sum()))
-                keep.append(best)
+                keep.append(max((j for j in chosen if j not in keep), key=lambda j: score(keep + [j])))
             say(f"the optimum needs {len(chosen)} poses; keeping {max_poses} (--max-poses)")
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
