@@ -20,9 +20,12 @@ drawn at random, a plan that holds in all of them fails a new setup with probabi
 The setups' seeds are the planner's own (:func:`scenario_seeds`), disjoint from any execution's.
 This is a calibrated prior: the planner knows the distribution of reality's nuisance but not the
 draw of a given execution; with a real scanner the distribution is what ``vpp diagnose`` fits
-over a shop's recordings. The robot's pose error is left out of the setups: recordings are
-registered to the part (ICP) before they are labelled, so the scenario scans are labelled at their
-nominal pose, and the refinement step (``--refine``) handles the ±1 mm margin.
+over a shop's recordings. The robot's pose error is in the setups too, drawn per view as
+each execution draws it per scan, and each what-if recording is registered to the part (ICP from
+the nominal pose) and labelled as an execution's recordings are: on the small faces that glossy
+metal returns light from only in a narrow glint, a pose 0.1–1 mm and 0.01–0.1° off takes coverage
+away (the Stair's risers: 0.14 at the nominal pose, 0.00 after the miss and ICP, in one measured
+setup), and a planner that leaves it out is optimistic there.
 
 Cost: each what-if scan is a full reality-twin scan (traced once per view for all its exposures),
 so the setups are simulated only on a *short list* of views (:func:`shortlist_views`): the base
@@ -38,7 +41,7 @@ from typing import Callable
 import numpy as np
 from scipy import sparse
 
-from vpp.coverage.label import covered_triangles_sets
+from vpp.coverage.label import label_recording
 from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
 from vpp.simulation.part import Part
@@ -91,8 +94,8 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
                       setup_seeds, scale: float = 0.25, samples: int = 4,
                       progress: Callable[[str], None] | None = None) -> list[sparse.csr_matrix]:
     """One (n_candidates, n_roi_triangles) bool matrix per what-if setup: the ROI triangles that
-    the virtual scanner with that setup's physics terms acquires from each candidate (labelled at
-    the nominal pose, ε_d; pose error excluded, see the module docstring)."""
+    the virtual scanner with that setup's physics terms acquires from each candidate (the robot
+    missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring)."""
     say = progress or (lambda m: None)
     roi_idx = np.flatnonzero(roi_mask)
     col = np.full(part.n_triangles, -1, np.int64)
@@ -109,9 +112,10 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
             vis = visible(part, scanner, cfg, mask=roi_mask)
             if (vis & roi_mask).any():
                 twin = RealityTwin(scanner, seed=int(setup) + 1 + int(view), scale=scale, samples=samples,
-                                   exclude=("pose_error",), setup_seed=int(setup))
+                                   setup_seed=int(setup))
                 scans = twin.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
-                covs = covered_triangles_sets(part, [cfg.to_part(sc.points) for sc in scans], mask=vis & roi_mask)
+                # registered (ICP from the nominal pose) and labelled as a recording is
+                covs = [label_recording(part, scanner, sc.recording(), strict=False)[1] & vis for sc in scans]
                 for i, cov in zip(members, covs):
                     c = col[np.flatnonzero(cov & roi_mask)]
                     rows.append(np.full(len(c), i))
