@@ -3,8 +3,8 @@
 ``report.html`` shows the part coloured by predicted coverage (ROI faces covered / not covered,
 other faces grey), the poses as frusta (the measurement volume of each pose and the line from the
 scanner to the middle of its range), the per-spec table (required and predicted coverage under
-each model, with ``--robust`` the worst of its what-if setups, status and reason) and the pose table (pose, exposure, joints). It needs no network
-and no script: everything is inline.
+each model, with ``--robust`` the worst of its what-if setups, status and reason) and the pose
+table (pose, exposure, joints). It needs no network and no script: everything is inline.
 """
 
 from __future__ import annotations

@@ -103,21 +103,23 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
     by_view: dict[int, list[int]] = defaultdict(list)
     for i, c in enumerate(candidates):
         by_view[c.view].append(i)
+    # what each view can see does not depend on the setup: once per view
+    vis = {view: visible(part, scanner, candidates[members[0]].config(), mask=roi_mask)
+           for view, members in by_view.items()}
     out = []
     n_done, n_all = 0, len(by_view) * len(setup_seeds)
     for s, setup in enumerate(setup_seeds):
         rows, cols = [], []
         for view, members in by_view.items():
             cfg = candidates[members[0]].config()
-            vis = visible(part, scanner, cfg, mask=roi_mask)
-            if (vis & roi_mask).any():
+            if vis[view].any():
                 twin = RealityTwin(scanner, seed=int(setup) + 1 + int(view), scale=scale, samples=samples,
                                    setup_seed=int(setup))
                 scans = twin.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
                 # registered (ICP from the nominal pose) and labelled as a recording is
-                covs = [label_recording(part, scanner, sc.recording(), strict=False)[1] & vis for sc in scans]
+                covs = [label_recording(part, scanner, sc.recording(), strict=False)[1] & vis[view] for sc in scans]
                 for i, cov in zip(members, covs):
-                    c = col[np.flatnonzero(cov & roi_mask)]
+                    c = col[np.flatnonzero(cov)]
                     rows.append(np.full(len(c), i))
                     cols.append(c)
             n_done += 1
