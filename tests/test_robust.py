@@ -86,16 +86,19 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
     cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
     chosen = [cands[q.candidate] for q in p.poses]
     assert [c.exposure_us for c in chosen] == [q.exposure_us for q in p.poses]
-    mats = scenario_matrices(box, scanner, chosen, roi.mask(box), info["setup_seeds"], scale=0.15)
+    # every exposure of the chosen views, as the planner scanned them (one registration per view)
+    sub = [i for i, c in enumerate(cands) if c.view in {x.view for x in chosen}]
+    mats = scenario_matrices(box, scanner, [cands[i] for i in sub], roi.mask(box), info["setup_seeds"], scale=0.15)
+    rows = [sub.index(q.candidate) for q in p.poses]
     roi_idx = np.flatnonzero(roi.mask(box))
     for f, r in ((1, 0.5), (3, 0.2)):
         cols = np.flatnonzero(box.face_ids[roi_idx] == f)
-        worst = min(group_coverage(M, box.areas[roi_idx], [(cols, r)], range(len(chosen)))[0] for M in mats)
+        worst = min(group_coverage(M, box.areas[roi_idx], [(cols, r)], rows)[0] for M in mats)
         assert worst == pytest.approx(info["faces"][str(f)]["worst"], abs=1e-12)
         if not info["faces"][str(f)]["setups_unreachable"]:
             assert worst >= r - 1e-6
     met = [all(group_coverage(M, box.areas[roi_idx], [(np.flatnonzero(box.face_ids[roi_idx] == f), r)],
-                              range(len(chosen)))[0] >= r - 1e-9 for f, r in ((1, 0.5), (3, 0.2))) for M in mats]
+                              rows)[0] >= r - 1e-9 for f, r in ((1, 0.5), (3, 0.2))) for M in mats]
     assert info["setups_met"] == sum(met) and info["setups_met_share"] == pytest.approx(sum(met) / 2)
     from vpp.planning.report import write_report
 
@@ -133,8 +136,9 @@ def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
     kept = sorted(q.candidate for q in cut.poses)
     assert len(kept) == 1 and set(kept) <= set(pool)
     cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
-    mats = scenario_matrices(box, scanner, [cands[i] for i in pool], roi.mask(box),
-                             full.solver["robust"]["setup_seeds"], scale=0.15)
+    sub = [i for i, c in enumerate(cands) if c.view in {cands[j].view for j in pool}]
+    mats = [M[[sub.index(i) for i in pool]] for M in scenario_matrices(
+        box, scanner, [cands[i] for i in sub], roi.mask(box), full.solver["robust"]["setup_seeds"], scale=0.15)]
     roi_idx = np.flatnonzero(roi.mask(box))
     groups = [(np.flatnonzero(box.face_ids[roi_idx] == f), r) for f, r in ((1, 0.6), (3, 0.2), (4, 0.2))]
 

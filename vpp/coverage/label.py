@@ -77,26 +77,36 @@ def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, re
     recordings, whose pose is known) such a recording is labelled at its nominal pose instead: a
     scan that caught only the table and none of the glossy part is a real outcome, coverage 0.
     """
-    from vpp.coverage.register import icp
     from vpp.coverage.visibility import visible
-    from vpp.errors import RecordingError
     from vpp.simulation.linalg import transform
 
     pts = recording.points_in_part()
     if len(pts) == 0:  # a scan that acquired nothing (a real recording file is never empty)
         vis = visible(part, scanner, recording.config)
         return vis, np.zeros(part.n_triangles, bool), None
-    reg = icp(part, pts) if register else None
-    # Points off the part (the table, fixtures) are normal; a recording none of whose points lie
-    # near the part at the nominal pose is not of this part, or not at this pose.
-    if reg is not None and reg.inliers * min(len(pts), 20000) < min(50, 0.5 * len(pts)):
-        if not strict:
-            reg = None
-        else:
-            raise RecordingError(f"{recording.source}: the recorded points do not overlap the part "
-                             f"(only {reg.inliers:.1%} lie within 2 mm of its surface at the nominal pose)")
+    reg = register_points(part, pts, strict, recording.source) if register else None
     if reg is not None:
         pts = transform(pts, reg.T)
     vis = visible(part, scanner, recording.config)
     cov = covered_triangles(part, pts, eps_mm, mask=vis)
     return vis, cov, reg
+
+
+def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: str = "", distance=None,
+                    max_points: int = 20000):
+    """ICP of recorded points (part frame at the nominal pose) to the mesh: the registration, or
+    None when ``strict=False`` and the points do not overlap the part (see :func:`label_recording`;
+    ``distance``: a :class:`vpp.coverage.register.MeshDistance` of the part to reuse; ICP runs on
+    ``max_points`` of the points, drawn at random)."""
+    from vpp.coverage.register import icp
+    from vpp.errors import RecordingError
+
+    reg = icp(part, pts, distance=distance, max_points=max_points)
+    # Points off the part (the table, fixtures) are normal; a recording none of whose points lie
+    # near the part at the nominal pose is not of this part, or not at this pose.
+    if reg.inliers * min(len(pts), max_points) < min(50, 0.5 * len(pts)):
+        if not strict:
+            return None
+        raise RecordingError(f"{source}: the recorded points do not overlap the part "
+                             f"(only {reg.inliers:.1%} lie within 2 mm of its surface at the nominal pose)")
+    return reg

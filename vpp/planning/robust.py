@@ -41,12 +41,17 @@ from typing import Callable
 import numpy as np
 from scipy import sparse
 
-from vpp.coverage.label import label_recording
+from vpp.coverage.label import covered_triangles_sets, register_points
+from vpp.coverage.register import MeshDistance
 from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
 from vpp.simulation.part import Part
+from vpp.simulation.linalg import transform
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.twin import RealityTwin
+
+#: Points that register a what-if recording (ICP's cost is linear in them; six unknowns).
+ICP_POINTS = 4000
 
 #: Offset of the planner's what-if seeds: execution draws (benchmarks, datasets) use small seeds.
 SEED_BASE = 900_000_000
@@ -103,6 +108,7 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
     by_view: dict[int, list[int]] = defaultdict(list)
     for i, c in enumerate(candidates):
         by_view[c.view].append(i)
+    distance = MeshDistance(part.vertices, part.triangles)
     # what each view can see does not depend on the setup: once per view
     vis = {view: visible(part, scanner, candidates[members[0]].config(), mask=roi_mask)
            for view, members in by_view.items()}
@@ -116,8 +122,15 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
                 twin = RealityTwin(scanner, seed=int(setup) + 1 + int(view), scale=scale, samples=samples,
                                    setup_seed=int(setup))
                 scans = twin.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
-                # registered (ICP from the nominal pose) and labelled as a recording is
-                covs = [label_recording(part, scanner, sc.recording(), strict=False)[1] & vis[view] for sc in scans]
+                # registered (ICP from the nominal pose) and labelled as a recording is; the
+                # exposures of one view share its pose, so one registration serves them all
+                pts = [cfg.to_part(sc.points) for sc in scans]
+                union = np.concatenate(pts)
+                reg = (register_points(part, union, strict=False, distance=distance, max_points=ICP_POINTS)
+                       if len(union) else None)
+                if reg is not None:
+                    pts = [transform(p, reg.T) for p in pts]
+                covs = covered_triangles_sets(part, pts, mask=vis[view])
                 for i, cov in zip(members, covs):
                     c = col[np.flatnonzero(cov)]
                     rows.append(np.full(len(c), i))
