@@ -30,7 +30,9 @@ setup), and a planner that leaves it out is optimistic there.
 Cost: each what-if scan is a full reality-twin scan (traced once per view for all its exposures),
 so the setups are simulated only on a *short list* of views (:func:`shortlist_views`): the base
 model's greedy plan and, round-robin over the required faces, the views the base model ranks best
-on each face. ``views`` × K twin scans, ~3 s each at scale 0.25 on this 2-core machine.
+on each face. ``views`` × K twin scans of all a view's exposures, one ICP registration each: about
+3.5 s per view and setup at the planner's scale 0.2 on this 2-core machine beside one other job
+(24 views × 12 setups ≈ 17 min).
 """
 
 from __future__ import annotations
