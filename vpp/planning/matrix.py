@@ -41,14 +41,9 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
         raise ValueError(f"coverage model must be one of {MODELS}, got {model!r}")
     if model == "learned" and predictor is None:
         raise ValueError("the learned coverage model needs a predictor")
-    roi_idx = np.flatnonzero(roi_mask)
-    col = np.full(part.n_triangles, -1, np.int64)
-    col[roi_idx] = np.arange(len(roi_idx))
-    rows, cols = [], []
+    covered: dict[int, np.ndarray] = {}
     say = progress or (lambda m: None)
-    by_view: dict[int, list[int]] = defaultdict(list)
-    for i, c in enumerate(candidates):
-        by_view[c.view].append(i)
+    by_view = views_of(candidates)
     vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
     for k, (view, members) in enumerate(by_view.items()):
         first = candidates[members[0]]
@@ -69,15 +64,34 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
                     predictor.exposures(part, scanner, cfg, [candidates[i].exposure_us for i in members])]
         else:
             covs = [np.asarray(predictor(part, scanner, candidates[i].config()), bool) & vis for i in members]
-        for i, cov in zip(members, covs):
-            c = col[np.flatnonzero(cov & roi_mask)]
-            rows.append(np.full(len(c), i))
-            cols.append(c)
+        covered.update(zip(members, covs))
         if (k + 1) % 25 == 0 or k + 1 == len(by_view):
             say(f"coverage ({model}): {k + 1}/{len(by_view)} views")
+    return roi_matrix(covered, len(candidates), roi_mask)
+
+
+def views_of(candidates: list[Candidate]) -> dict[int, list[int]]:
+    """View id → the indices of its candidates (the exposures of one pose), in candidate order."""
+    by_view: dict[int, list[int]] = defaultdict(list)
+    for i, c in enumerate(candidates):
+        by_view[c.view].append(i)
+    return dict(by_view)
+
+
+def roi_matrix(covered: dict[int, np.ndarray], n_candidates: int, roi_mask: np.ndarray) -> sparse.csr_matrix:
+    """(n_candidates, n_roi_triangles) bool CSR from candidate index → (T,) bool covered (missing
+    candidates cover nothing; triangles outside the ROI are dropped)."""
+    roi_idx = np.flatnonzero(roi_mask)
+    col = np.full(len(roi_mask), -1, np.int64)
+    col[roi_idx] = np.arange(len(roi_idx))
+    rows, cols = [], []
+    for i, cov in covered.items():
+        c = col[np.flatnonzero(np.asarray(cov, bool) & roi_mask)]
+        rows.append(np.full(len(c), i))
+        cols.append(c)
     r = np.concatenate(rows) if rows else np.empty(0, np.int64)
     c = np.concatenate(cols) if cols else np.empty(0, np.int64)
-    return sparse.csr_matrix((np.ones(len(r), bool), (r, c)), shape=(len(candidates), len(roi_idx)))
+    return sparse.csr_matrix((np.ones(len(r), bool), (r, c)), shape=(n_candidates, len(roi_idx)))
 
 
 def face_coverage(part: Part, covered: np.ndarray, faces) -> dict[int, float]:

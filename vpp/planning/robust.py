@@ -37,7 +37,6 @@ on each face. ``views`` × K twin scans of all a view's exposures, one ICP regis
 
 from __future__ import annotations
 
-from collections import defaultdict
 from typing import Callable
 
 import numpy as np
@@ -47,6 +46,7 @@ from vpp.coverage.label import covered_triangles_sets, register_points
 from vpp.coverage.register import MeshDistance
 from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
+from vpp.planning.matrix import roi_matrix, views_of
 from vpp.simulation.part import Part
 from vpp.simulation.linalg import transform
 from vpp.simulation.scanner import Scanner
@@ -104,12 +104,7 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
     the virtual scanner with that setup's physics terms acquires from each candidate (the robot
     missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring)."""
     say = progress or (lambda m: None)
-    roi_idx = np.flatnonzero(roi_mask)
-    col = np.full(part.n_triangles, -1, np.int64)
-    col[roi_idx] = np.arange(len(roi_idx))
-    by_view: dict[int, list[int]] = defaultdict(list)
-    for i, c in enumerate(candidates):
-        by_view[c.view].append(i)
+    by_view = views_of(candidates)
     distance = MeshDistance(part.vertices, part.triangles)
     # what each view can see does not depend on the setup: once per view
     vis = {view: visible(part, scanner, candidates[members[0]].config(), mask=roi_mask)
@@ -117,7 +112,7 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
     out = []
     n_done, n_all = 0, len(by_view) * len(setup_seeds)
     for s, setup in enumerate(setup_seeds):
-        rows, cols = [], []
+        covered: dict[int, np.ndarray] = {}
         for view, members in by_view.items():
             cfg = candidates[members[0]].config()
             if vis[view].any():
@@ -132,17 +127,11 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
                        if len(union) else None)
                 if reg is not None:
                     pts = [transform(p, reg.T) for p in pts]
-                covs = covered_triangles_sets(part, pts, mask=vis[view])
-                for i, cov in zip(members, covs):
-                    c = col[np.flatnonzero(cov)]
-                    rows.append(np.full(len(c), i))
-                    cols.append(c)
+                covered.update(zip(members, covered_triangles_sets(part, pts, mask=vis[view])))
             n_done += 1
             if n_done % 10 == 0 or n_done == n_all:
                 say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})")
-        r = np.concatenate(rows) if rows else np.empty(0, np.int64)
-        c = np.concatenate(cols) if cols else np.empty(0, np.int64)
-        out.append(sparse.csr_matrix((np.ones(len(r), bool), (r, c)), shape=(len(candidates), len(roi_idx))))
+        out.append(roi_matrix(covered, len(candidates), roi_mask))
     return out
 
 
