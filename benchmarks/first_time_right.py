@@ -6,7 +6,9 @@
 For each example part and its roi.json: a plan per coverage model (FOV-only, nominal simulation,
 learned when a model is available; ``MODEL:K`` plans with redundancy K, every counted triangle
 covered by K poses; ``MODEL~R`` plans robust to R what-if setups (:mod:`vpp.planning.robust`, on
-``--shortlist`` views); ``MODEL@terms.json`` switches those physics terms on in the simulated model),
+``--shortlist`` views); ``MODELxN`` lets a robot pose take up to N exposures (the count of
+poses is then of robot poses; each exposure is a scan, registered and labelled on its own);
+``MODEL@terms.json`` switches those physics terms on in the simulated model),
 then each plan executed under ``--draws`` seeded nuisance draws
 of the reality twin (every physics term on, :mod:`vpp.simulation.twin`; one setup per execution:
 the part's materials, tool marks, fixtures, the room and the optics are drawn once for all the
@@ -24,13 +26,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
 from pathlib import Path
 
 import numpy as np
 
 from vpp.coverage.label import label_recording
-from vpp.planning.plan import face_requirements, plan
+from vpp.coverage.register import MeshDistance
+from vpp.planning.plan import face_requirements, plan, robot_visits
 from vpp.planning.reach import Robot
 from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
@@ -40,20 +44,26 @@ from vpp.simulation.terms import load_terms
 from vpp.simulation.twin import RealityTwin
 
 ROOT = Path(__file__).resolve().parents[1]
+#: a benchmark model: MODEL[:redundancy][~what-if setups][x exposures per pose][@terms.json]
+VARIANT = re.compile(r"(?P<model>fov|simulated|learned)(?::(?P<k>\d+))?(?:~(?P<r>\d+))?(?:x(?P<e>\d+))?(?:@(?P<terms>.+))?")
 MAX_EXTRA = 5
 
 
-def execute(part, scanner, poses, draw: int, scale: float, first: int = 0):
+def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, distance=None):
     """Union of the twin-acquired triangles over ``poses`` for one execution (nuisance draw): one
     setup (materials, tool marks, fixtures, room, optics) for all its scans, the robot's pose error
-    and the LED's drift per scan (``RealityTwin(setup_seed=...)``); ``first`` numbers the scans."""
+    and the LED's drift per robot pose (``RealityTwin(setup_seed=...)``; the exposures of one
+    robot pose, consecutive scans with the same ``T``, share its visit); ``first`` numbers the
+    scans. Each recording is registered and labelled on its own, as a real one would be."""
     covered = np.zeros(part.n_triangles, bool)
-    for k, (T, e) in enumerate(poses):
+    for visit in robot_visits([T for T, _ in poses]):
+        k = visit[0]
+        T = np.asarray(poses[k][0])
         twin = RealityTwin(scanner, seed=10_000 * draw + first + k, scale=scale, setup_seed=10_000 * draw)
-        cfg = ScanConfig(np.asarray(T), float(e))
-        rec = twin.scan(part, cfg).recording()
-        _, cov, _ = label_recording(part, scanner, rec, strict=False)
-        covered |= cov
+        cfg = ScanConfig(T, float(poses[k][1]))
+        for scan in twin.scan_exposures(part, cfg, [float(poses[i][1]) for i in visit]):
+            _, cov, _ = label_recording(part, scanner, scan.recording(), strict=False, distance=distance)
+            covered |= cov
     return covered
 
 
@@ -84,14 +94,14 @@ def main() -> None:
         args.parts, args.draws = ["pocket"], 4
     scanner = Scanner.preset()
     predictor = None
-    if any(m.split(":")[0] == "learned" for m in args.models):
+    if any(m.startswith("learned") for m in args.models):
         try:
             from vpp.coverage.predict import load_predictor
 
             predictor = load_predictor(args.model)
         except Exception as exc:  # no shipped model yet
             print(f"learned: skipped ({exc})")
-            args.models = [m for m in args.models if m.split(":")[0] != "learned"]
+            args.models = [m for m in args.models if not m.startswith("learned")]
     results = {}
     say = (lambda m: print("  " + m, flush=True)) if args.verbose else None
     print(f"{'part':10}{'model':11}{'FTR':>8}{'poses':>7}{'extra':>7}{'plan s':>8}")
@@ -101,20 +111,23 @@ def main() -> None:
         roi = load_roi(ex / "roi.json", part)
         req = face_requirements(roi)
         robot = Robot()
+        distance = MeshDistance(part.vertices, part.triangles)  # shared by every labelling of the part
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
         for variant in args.models:
-            spec, _, terms_path = variant.partition("@")
-            spec, _, robust = spec.partition("~")
-            model, _, k = spec.partition(":")
+            v = VARIANT.fullmatch(variant)
+            if v is None:
+                raise SystemExit(f"first_time_right.py: a model is MODEL[:K][~R][xN][@terms.json], got {variant!r}")
+            model, k, robust, per_pose, terms_path = v.group("model", "k", "r", "e", "terms")
             t0 = time.perf_counter()
             p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
                      predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
-                     robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses)
+                     robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
+                     exposures_per_pose=int(per_pose or 1))
             seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
             for draw in range(args.draws):
-                covered = execute(part, scanner, poses, draw, args.scale)
+                covered = execute(part, scanner, poses, draw, args.scale, distance=distance)
                 ok = met(part, covered, req)
                 for f in req:
                     m = part.face_ids == f
@@ -129,7 +142,7 @@ def main() -> None:
                     for q in fix.poses[:MAX_EXTRA]:
                         extra += 1
                         covered |= execute(part, scanner, [(q.T_part_scanner, q.exposure_us)], draw, args.scale,
-                                          first=100 + extra)
+                                          first=100 + extra, distance=distance)
                         if all(met(part, covered, {f: req[f] for f in missing}).values()):
                             done = True
                             break
@@ -139,11 +152,12 @@ def main() -> None:
                     say(f"execution {draw + 1}/{args.draws}: {'first time right' if ftr[-1] else 'short'}"
                         + ("" if ftr[-1] else f", {extra} extra poses, {'finished' if done else 'unfinished'}")
                         + f" (so far {np.mean(ftr):.0%} first time right)")
-            r = {"ftr_rate": float(np.mean(ftr)), "poses": len(poses), "extra_poses_mean": float(np.mean(extras)),
+            r = {"ftr_rate": float(np.mean(ftr)), "poses": p.robot_poses, "scans": len(poses), "extra_poses_mean": float(np.mean(extras)),
                  # executions met after the extra poses (the rest ran out of the second plan's poses)
                  "finished_rate": float(np.mean(finished)),
                  "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
                  "robust_setups": int(robust or 0), "max_poses": args.max_poses,
+                 "exposures_per_pose": int(per_pose or 1),
                  "setups_met": p.solver.get("robust", {}).get("setups_met"), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
@@ -154,7 +168,7 @@ def main() -> None:
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             Path(args.out).with_suffix(".partial.json").write_text(json.dumps(results, indent=2) + "\n")
             short = sorted((v["met"], f) for f, v in r["faces"].items())[:2]
-            print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{len(poses):>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
+            print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{p.robot_poses:>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "scale": args.scale,
                                                        "edge_length": args.edge_length},

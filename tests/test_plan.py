@@ -156,3 +156,30 @@ def test_library_call(box, tmp_path):
     p = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3)
     again = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3)
     assert p.ok and p.to_dict()["poses"] == again.to_dict()["poses"]  # same inputs, same plan
+
+
+def test_robot_visits_group_consecutive_scans_of_one_pose():
+    from vpp.planning.plan import robot_visits
+
+    a, b = np.eye(4), np.eye(4)
+    b[0, 3] = 5.0
+    assert robot_visits([a, a, b, a]) == [[0, 1], [2], [3]]
+    assert robot_visits([]) == []
+
+
+def test_simulated_plan_with_several_exposures_per_pose(box):
+    """Multiple-exposure mode: never more robot poses than single-exposure plans; the scans of one
+    pose are consecutive at ascending exposure, and the plan still meets what it predicts."""
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1], "required_coverage": 0.8},
+                               {"name": "side", "type": "surface", "faces": [3], "required_coverage": 0.5}]}, box)
+    one = plan(box, roi, Scanner.preset(), coverage="simulated", candidate_options=OPTS, scale=0.15)
+    two = plan(box, roi, Scanner.preset(), coverage="simulated", candidate_options=OPTS, scale=0.15,
+               exposures_per_pose=2)
+    assert one.ok and two.ok
+    assert two.robot_poses <= one.robot_poses == len(one.poses)
+    assert two.solver["robot_poses"] == two.robot_poses and two.solver["exposures_per_pose"] == 2
+    from vpp.planning.plan import robot_visits
+
+    for visit in robot_visits([p.T_part_scanner for p in two.poses]):
+        e = [two.poses[k].exposure_us for k in visit]
+        assert e == sorted(e) and len(set(e)) == len(e) <= 2

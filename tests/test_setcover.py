@@ -284,3 +284,51 @@ def test_two_for_one_search_shrinks_greedy_plans_and_stays_feasible(redundancy):
             assert len(local) >= len(opt)
         shrunk += len(local) < len(greedy)
     assert shrunk >= 3
+
+
+def _cands(exposures_per_view):
+    from vpp.planning.candidates import Candidate
+
+    out = []
+    for view, exposures in enumerate(exposures_per_view):
+        T = np.eye(4)
+        T[0, 3] = 100.0 * view
+        out += [Candidate(T, float(e), "cap", 200.0, 0.0, view) for e in exposures]
+    return out
+
+
+def test_exposure_sets_are_unions_of_one_views_exposures():
+    from vpp.planning.matrix import exposure_sets
+
+    cands = _cands([(500.0, 250.0, 1000.0), (400.0,)])
+    A = sp.csr_matrix(np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], bool))
+    same, members, cost = exposure_sets(A, cands, 1, np.arange(4.0))
+    assert same.shape == A.shape and members == [(0,), (1,), (2,), (3,)] and list(cost) == [0, 1, 2, 3]
+    A2, members, cost = exposure_sets(A, cands, 2, np.arange(4.0))
+    # the one view with 3 exposures gives its 3 pairs, by ascending exposure (250, 500, 1000 µs)
+    assert members[4:] == [(1, 0), (1, 2), (0, 2)]
+    assert A2.shape == (7, 4)
+    np.testing.assert_array_equal(A2.toarray()[4:], [[1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 1, 0]])
+    np.testing.assert_array_equal(cost[4:], [1, 3, 2])
+    A3, members, _ = exposure_sets(A, cands, 3)
+    assert members[-1] == (1, 0, 2) and A3.toarray()[-1].tolist() == [True, True, True, False]
+
+
+def test_one_robot_pose_at_two_exposures_replaces_two_poses():
+    """Face 1 is lit only at the short exposure, face 2 only at the long one, from either view:
+    two poses without multiple exposures, one robot pose (two scans) with them; where one exposure
+    covers both faces it is taken alone."""
+    from vpp.planning.matrix import exposure_sets
+
+    cands = _cands([(250.0, 2000.0), (250.0, 2000.0)])
+    areas = np.ones(4)
+    groups = [(np.array([0, 1]), 1.0), (np.array([2, 3]), 1.0)]
+    A = sp.csr_matrix(np.array([[1, 1, 0, 0], [0, 0, 1, 1], [1, 1, 0, 0], [0, 0, 1, 1]], bool))
+    assert len(solve(A, areas, groups).chosen) == 2
+    A2, members, cost = exposure_sets(A, cands, 2, np.log([250.0, 2000.0, 250.0, 2000.0]))
+    res = solve(A2, areas, groups, cost=cost)
+    assert len(res.chosen) == 1 and len(members[res.chosen[0]]) == 2 and res.status == "optimal"
+    A = sp.csr_matrix(np.array([[1, 1, 0, 0], [0, 0, 1, 1], [1, 1, 1, 1], [0, 0, 1, 1]], bool))
+    A2, members, cost = exposure_sets(A, cands, 2, np.log([250.0, 2000.0, 250.0, 2000.0]))
+    res = solve(A2, areas, groups, cost=cost)
+    assert [members[j] for j in res.chosen] == [(2,)]

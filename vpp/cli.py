@@ -198,13 +198,15 @@ def cmd_plan(args) -> int:
         raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
     if args.robust < 0 or args.shortlist < 1:
         raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
+    if args.exposures_per_pose < 1:
+        raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)
     inputs["terms"] = file_hash(args.terms)
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
                   redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
-                  robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
+                  exposures_per_pose=args.exposures_per_pose, robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
@@ -214,7 +216,9 @@ def cmd_plan(args) -> int:
         if spec.get("reason"):
             line += f" ({spec['reason']})"
         print(line)
-    print(f"{len(result.poses)} poses; wrote {args.out}/plan.json and report.html")
+    robot_poses = result.robot_poses
+    print(f"{robot_poses} poses" + (f" ({len(result.poses)} scans)" if robot_poses != len(result.poses) else "")
+          + f"; wrote {args.out}/plan.json and report.html")
     if not result.ok:
         print(f"vpp plan: error: {args.roi}: not every specification can be met (see above)", file=sys.stderr)
         return 2
@@ -384,6 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(full-physics scans of the short-listed views; slower; default 0: off)")
     p.add_argument("--shortlist", type=int, default=24, metavar="N",
                    help="views simulated under the what-if setups of --robust (default 24)")
+    p.add_argument("--exposures-per-pose", type=int, default=1, metavar="N",
+                   help="let one robot pose take up to N exposures (the scanner's multiple-exposure mode; "
+                        "the plan then minimises robot poses; default 1)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--scale", type=float, default=SIMULATED_SCALE,
                    help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")

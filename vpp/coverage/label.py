@@ -69,13 +69,14 @@ def covered_triangles_sets(part: Part, point_sets, eps_mm: float = EPS_D_MM, chu
 
 
 def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, register: bool = True,
-                    strict: bool = True):
+                    strict: bool = True, distance=None):
     """Labels of a recording (simulated or real): (visible (T,), covered (T,), registration).
 
     ``covered`` is restricted to theoretically visible triangles, as in the paper. Raises
     RecordingError when the points do not overlap the part; with ``strict=False`` (simulated
     recordings, whose pose is known) such a recording is labelled at its nominal pose instead: a
     scan that caught only the table and none of the glossy part is a real outcome, coverage 0.
+    ``distance``: the part's :class:`vpp.coverage.register.MeshDistance`, to reuse over recordings.
     """
     from vpp.coverage.visibility import visible
     from vpp.simulation.linalg import transform
@@ -84,7 +85,7 @@ def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, re
     if len(pts) == 0:  # a scan that acquired nothing (a real recording file is never empty)
         vis = visible(part, scanner, recording.config)
         return vis, np.zeros(part.n_triangles, bool), None
-    reg = register_points(part, pts, strict, recording.source) if register else None
+    reg = register_points(part, pts, strict, recording.source, distance=distance) if register else None
     if reg is not None:
         pts = transform(pts, reg.T)
     vis = visible(part, scanner, recording.config)

@@ -101,3 +101,37 @@ def face_coverage(part: Part, covered: np.ndarray, faces) -> dict[int, float]:
         m = part.face_ids == f
         out[int(f)] = float(part.areas[m & covered].sum() / max(part.areas[m].sum(), 1e-300))
     return out
+
+
+def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: int,
+                  cost: np.ndarray | None = None):
+    """Rows for scanning one robot pose at several exposures (multiple-exposure mode, as the
+    Gocator's firmware offers it): for every view, each set of 2..``per_pose`` of its exposures
+    becomes one more row, the union of those exposures' rows (an element of the set cover is one
+    robot pose, whatever the number of exposures taken there). ``A`` has one row per candidate,
+    in candidate order; ``A`` may have several column blocks (the what-if setups of
+    :mod:`vpp.planning.robust`): a union row is the union in every block.
+
+    Returns ``(A_all, members, cost_all)``: the candidates' rows followed by the sets' rows;
+    ``members[r]`` the candidate indices of row r, in ascending exposure (a 1-tuple for the first
+    ``len(candidates)`` rows); ``cost_all`` the sum of the members' costs (a tie-break that
+    makes a single exposure preferred wherever it suffices), None when ``cost`` is None.
+    """
+    from itertools import combinations
+
+    A = sparse.csr_matrix(A, dtype=bool)
+    members: list[tuple[int, ...]] = [(i,) for i in range(len(candidates))]
+    if per_pose > 1:
+        for view, idx in views_of(candidates).items():
+            idx = sorted(idx, key=lambda i: candidates[i].exposure_us)
+            for k in range(2, min(per_pose, len(idx)) + 1):
+                members.extend(combinations(idx, k))
+    extra = members[len(candidates):]
+    if not extra:
+        return A, members, None if cost is None else np.asarray(cost, float)
+    r = np.repeat(np.arange(len(extra)), [len(m) for m in extra])
+    c = np.concatenate([np.asarray(m) for m in extra])
+    S = sparse.csr_matrix((np.ones(len(r)), (r, c)), shape=(len(extra), len(candidates)))
+    U = sparse.csr_matrix((S @ A.astype(float)) > 0)
+    cost_all = None if cost is None else np.array([float(np.sum(np.asarray(cost)[list(m)])) for m in members])
+    return sparse.vstack([A, U], format="csr"), members, cost_all

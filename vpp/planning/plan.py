@@ -10,7 +10,11 @@
 4. the fewest poses such that every (spec, face) reaches its required coverage: an exact ILP with
    HiGHS started from a greedy solution (:mod:`vpp.planning.setcover`), bound and gap reported;
    with ``robust=K`` (``--robust K``) under K what-if setups of the part, room and optics as well
-   (:mod:`vpp.planning.robust`), the worst case per face in ``solver["robust"]``;
+   (:mod:`vpp.planning.robust`), the worst case per face in ``solver["robust"]``; with
+   ``exposures_per_pose=N`` (``--exposures-per-pose N``) a robot pose may take up to N of its
+   exposures (the scanner's multiple-exposure mode, :func:`vpp.planning.matrix.exposure_sets`), and
+   what is minimised is the number of robot poses; the scans of one pose follow each other in
+   ``poses``, same ``T_part_scanner``, ascending exposure;
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
    model with a robustness margin to ±1 mm pose error (:mod:`vpp.planning.refine`);
 6. the predicted per-face coverage of the final poses under every available model, and a status
@@ -39,7 +43,7 @@ import numpy as np
 
 from vpp.planning import SIMULATED_SCALE
 from vpp.planning.candidates import Candidate, generate_candidates
-from vpp.planning.matrix import coverage_matrix, face_coverage
+from vpp.planning.matrix import coverage_matrix, exposure_sets, face_coverage
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 
@@ -77,12 +81,29 @@ class Plan:
     def ok(self) -> bool:
         return all(s["status"] == "ok" for s in self.specs)
 
+    @property
+    def robot_poses(self) -> int:
+        """Robot poses: consecutive scans from the same pose (several exposures) count once."""
+        return len(robot_visits([p.T_part_scanner for p in self.poses]))
+
     def to_dict(self) -> dict:
         return {"poses": [p.to_dict() for p in self.poses], "specs": self.specs,
                 "coverage_model": self.coverage_model, "solver": self.solver, "inputs": self.inputs}
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+
+def robot_visits(transforms) -> list[list[int]]:
+    """The scans of a plan grouped into robot poses: runs of consecutive scans whose
+    ``T_part_scanner`` are equal (the exposures of one pose, see ``exposures_per_pose``)."""
+    visits: list[list[int]] = []
+    for k, T in enumerate(transforms):
+        if visits and np.array_equal(np.asarray(transforms[visits[-1][0]]), np.asarray(T)):
+            visits[-1].append(k)
+        else:
+            visits.append([k])
+    return visits
 
 
 def file_hash(path: str | Path | None) -> str | None:
@@ -105,7 +126,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          time_limit_s: float = 60.0, scale: float = SIMULATED_SCALE, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
-         shortlist: int = 24) -> Plan:
+         shortlist: int = 24, exposures_per_pose: int = 1) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
     from vpp.planning.setcover import group_coverage, solve
 
@@ -146,7 +167,14 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas, groups, cost, robust, shortlist, seed, scale, say)
-        res = solve(A_opt, areas_opt, groups_opt, cost=cost[rows], positions=positions[rows],
+        # one robot pose at several exposures (multiple-exposure mode): each set of a view's
+        # exposures is one more element of the cover, whose size is then the robot poses
+        members = [(int(i),) for i in rows]
+        cost_opt = cost[rows]
+        if exposures_per_pose > 1 and coverage != "fov":
+            A_opt, sets, cost_opt = exposure_sets(A_opt, [cands[i] for i in rows], exposures_per_pose, cost_opt)
+            members = [tuple(int(rows[m]) for m in mem) for mem in sets]
+        res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
                     time_limit=time_limit_s, redundancy=redundancy)
         chosen = list(res.chosen)
         if max_poses is not None and len(chosen) > max_poses:
@@ -167,12 +195,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
-                  "redundancy": int(redundancy)}
+                  "redundancy": int(redundancy), "robot_poses": len(chosen),
+                  "exposures_per_pose": int(exposures_per_pose)}
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
             solver["robust"] = robust_info
-        chosen = [int(rows[j]) for j in chosen]
+        chosen = [i for j in chosen for i in members[j]]
         unmet_groups = {g for g in res.unmet if g < len(groups)}
         best = group_coverage(A, part.areas[roi_idx], groups, range(A.shape[0]))
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}

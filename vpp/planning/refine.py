@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from vpp.planning.plan import PlannedPose
+from vpp.planning.plan import PlannedPose, robot_visits
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
@@ -64,7 +64,11 @@ def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mas
         return covered_triangles(part, cfg.to_part(pts), mask=vis & roi_mask)
 
     out = list(poses)
+    shared = {k for visit in robot_visits([p.T_part_scanner for p in poses]) if len(visit) > 1 for k in visit}
     for k, p in enumerate(poses):
+        if k in shared:  # one of several exposures of one robot pose: moving it would split the pose
+            say(f"pose {k + 1}: one of several exposures at one robot pose, not refined")
+            continue
         shifts = rng.normal(size=(2, 3))
         shifts = margin_mm * shifts / np.linalg.norm(shifts, axis=1, keepdims=True)
 

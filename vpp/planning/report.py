@@ -113,7 +113,7 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.unmet td:last-child, tr.unreac
 .legend span {{ display: inline-block; width: 14px; height: 14px; margin: 0 4px 0 14px; vertical-align: middle; }}
 </style></head><body>
 <h1>Scan plan for {e(part.name)}</h1>
-<p>{len(plan.poses)} poses, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
+<p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
 solver {e(str(solver.get('status')))}, objective {solver.get('objective')}, bound {solver.get('bound')},
 gap {solver.get('gap')}, {solver.get('seconds_total', 0):.1f} s in all.
 Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}</p>
