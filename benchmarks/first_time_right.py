@@ -158,7 +158,9 @@ def main() -> None:
                  "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
                  "robust_setups": int(robust or 0), "max_poses": args.max_poses,
                  "exposures_per_pose": int(per_pose or 1),
-                 "setups_met": p.solver.get("robust", {}).get("setups_met"), "shortlist": args.shortlist if robust else None,
+                 "setups_met": p.solver.get("robust", {}).get("setups_met"),
+                 # the plan's own estimate of its FTR (leave one what-if setup out)
+                 "ftr_estimate": (p.solver.get("robust", {}).get("leave_one_out") or {}).get("share"), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
                  "faces": {str(f): {"required": req[f], "min": min(v), "mean": float(np.mean(v)),

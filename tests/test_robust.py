@@ -83,6 +83,8 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
     p = plan(box, roi, scanner, coverage="simulated", candidate_options=OPTS, scale=0.15, robust=2, shortlist=5)
     info = p.solver["robust"]
     assert info["setups"] == 2 and info["setup_seeds"] == scenario_seeds(0, 2) and info["views"] <= 5
+    loo = info["leave_one_out"]
+    assert loo["setups"] == 2 and 0 <= loo["met"] <= 2 and loo["share"] == loo["met"] / 2
     cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
     chosen = [cands[q.candidate] for q in p.poses]
     assert [c.exposure_us for c in chosen] == [q.exposure_us for q in p.poses]
@@ -132,6 +134,7 @@ def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
     full = plan(box, roi, scanner, **kw)
     assert len(full.poses) >= 2
     cut = plan(box, roi, scanner, max_poses=1, **kw)
+    assert "leave_one_out" not in cut.solver["robust"]  # the estimate is of the full plan's method
     pool = sorted(q.candidate for q in full.poses)
     kept = sorted(q.candidate for q in cut.poses)
     assert len(kept) == 1 and set(kept) <= set(pool)
@@ -157,3 +160,21 @@ def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
     assert cut.solver["robust"]["setups_met"] == sum(
         all(group_coverage(M, box.areas[roi_idx], groups, [pool.index(i) for i in kept]) >= [r - 1e-9 for _, r in groups])
         for M in mats)
+
+
+def test_leave_one_out_counts_the_setups_a_plan_made_without_them_misses():
+    """Candidate 0 covers the one face in the base block and in setups 1 and 2; setup 3 needs
+    candidate 1 as well. The plan made without setup 3 is {0}, which misses setup 3; the plans made
+    without setup 1 or 2 still carry candidate 1 for setup 3 and meet them: 2 of 3."""
+    from vpp.planning.robust import leave_one_out
+
+    base = sparse.csr_matrix(np.array([[1, 1], [0, 0]], bool))
+    s1 = s2 = base
+    s3 = sparse.csr_matrix(np.array([[1, 0], [0, 1]], bool))
+    groups = [(np.array([0, 1]), 1.0)]
+    A_all, areas_all, groups_all = stack(base, [s1, s2, s3], np.ones(2), groups)
+    assert sorted(solve(A_all, areas_all, groups_all).chosen) == [0, 1]
+    np.testing.assert_array_equal(leave_one_out(A_all, areas_all, groups_all, len(groups)), [True, True, False])
+    # with only the setups that candidate 0 meets, every left-out setup is met
+    A2, areas2, groups2 = stack(base, [s1, s2], np.ones(2), groups)
+    assert leave_one_out(A2, areas2, groups2, len(groups)).all()

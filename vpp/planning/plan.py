@@ -200,6 +200,14 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
+            if max_poses is None and robust > 1:
+                # the plan's first-time-right estimate: a setup it was not made with (module robust)
+                from vpp.planning.robust import leave_one_out
+
+                loo = leave_one_out(A_opt, areas_opt, groups_opt, len(groups), cost=cost_opt,
+                                    time_limit=min(10.0, time_limit_s), redundancy=redundancy, progress=say)
+                robust_info["leave_one_out"] = {"met": int(loo.sum()), "setups": int(len(loo)),
+                                                "share": float(loo.mean())}
             solver["robust"] = robust_info
         chosen = [i for j in chosen for i in members[j]]
         unmet_groups = {g for g in res.unmet if g < len(groups)}

@@ -103,6 +103,10 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     robust_line = (f" Every requirement is met in {robust['setups_met']} of {robust['setups']} what-if setups "
                    f"of the part, room and optics ({robust['views']} views simulated)."
                    if robust and "setups_met" in robust else "")
+    loo = robust.get("leave_one_out") if robust else None
+    if loo:
+        robust_line += (f" Estimated first-time-right rate: {loo['share']:.0%} (a plan made without one setup "
+                        f"meets that setup in {loo['met']} of {loo['setups']} cases).")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>

@@ -144,3 +144,30 @@ def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.nd
     areas_all = np.tile(np.asarray(areas, float), len(blocks))
     groups_all = [(np.asarray(idx) + b * n, r) for b in range(len(blocks)) for idx, r in groups]
     return A_all, areas_all, groups_all
+
+
+def leave_one_out(A, areas, groups, n_groups: int, cost=None, time_limit: float = 10.0, redundancy: int = 1,
+                  progress: Callable[[str], None] | None = None) -> np.ndarray:
+    """(K,) bool: for each what-if setup k of a stacked instance (:func:`stack`; ``n_groups`` groups
+    per block, the base block first), whether the plan made without setup k meets every
+    requirement under setup k.
+
+    The plan's own setups say nothing about a new one (it was made to meet them all); its mean
+    is the leave-one-out estimate of the probability that a plan made this way meets a setup it
+    was not made with — one execution's setup, that is the first-time-right rate. Each of the K
+    plans is solved as the plan itself is (greedy, local search, ILP within ``time_limit``), with
+    setup k's requirements set to 0."""
+    from vpp.planning.setcover import group_coverage, solve
+
+    say = progress or (lambda m: None)
+    K = len(groups) // n_groups - 1
+    req = np.array([r for _, r in groups[:n_groups]])
+    out = np.zeros(K, bool)
+    for k in range(K):
+        lo, hi = (k + 1) * n_groups, (k + 2) * n_groups
+        without = [(idx, 0.0 if lo <= g < hi else r) for g, (idx, r) in enumerate(groups)]
+        res = solve(A, areas, without, cost=cost, time_limit=time_limit, redundancy=redundancy)
+        cov = group_coverage(A, areas, groups[lo:hi], res.chosen, redundancy)
+        out[k] = bool(np.all(cov >= req - 1e-9))
+        say(f"leave one setup out: {k + 1}/{K} ({int(out[:k + 1].sum())} met so far)")
+    return out
