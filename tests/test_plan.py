@@ -183,3 +183,26 @@ def test_simulated_plan_with_several_exposures_per_pose(box):
     for visit in robot_visits([p.T_part_scanner for p in two.poses]):
         e = [two.poses[k].exposure_us for k in visit]
         assert e == sorted(e) and len(set(e)) == len(e) <= 2
+
+
+def test_a_face_short_of_its_requirement_still_gets_what_the_candidates_can_give(box):
+    """Side face 5 asks for all of its area, and the cap's candidates alone (no pose along its
+    normal) acquire a tenth of it under the simulated model: its spec is unreachable, yet the plan
+    covers at least BEST_EFFORT of what all candidates together give it instead of leaving it
+    out (an empty plan)."""
+    from vpp.planning.candidates import generate_candidates
+    from vpp.planning.matrix import coverage_matrix
+    from vpp.planning.plan import BEST_EFFORT
+
+    opts = dict(OPTS, normals_per_face=0)
+    roi = parse_roi({"specs": [{"name": "side", "type": "surface", "faces": [5], "required_coverage": 1.0}]}, box)
+    scanner = Scanner.preset()
+    p = plan(box, roi, scanner, coverage="simulated", candidate_options=opts, scale=0.15)
+    assert p.specs[0]["status"] == "unreachable" and not p.ok
+    cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **opts)
+    A = coverage_matrix(box, scanner, cands, roi.mask(box), "simulated", scale=0.15)
+    areas = box.areas[roi.mask(box)]
+    best = areas[np.asarray(A.sum(axis=0)).ravel() > 0].sum() / areas.sum()
+    assert 0.05 < best < 0.5
+    assert len(p.poses) >= 1
+    assert p.specs[0]["predicted"]["simulated"]["5"] >= BEST_EFFORT * best - 1e-9

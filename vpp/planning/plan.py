@@ -27,7 +27,9 @@ tie-break would always pick the shortest, which acquires least on metal).
 
 Requirements per face: a face named by several specs must meet the highest of their required
 coverages. A face that no reachable candidate can cover to its requirement makes its specs fail
-with the reason; the plan still covers what can be covered, and the command exits non-zero.
+with the reason; the plan still covers what can be covered (such a face is planned for
+:data:`BEST_EFFORT` of what all the candidates together acquire of it), and the command exits
+non-zero.
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ from vpp.planning.candidates import Candidate, generate_candidates
 from vpp.planning.matrix import coverage_matrix, exposure_sets, face_coverage
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
+
+
+#: A face that cannot reach its requirement is planned for this share of what every reachable
+#: candidate together covers of it (all of it would take every candidate that sees a sliver).
+BEST_EFFORT = 0.9
 
 
 @dataclass
@@ -163,10 +170,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     if A is not None and A.shape[0]:
         areas = part.areas[roi_idx]
         rows = np.arange(A.shape[0])
-        A_opt, areas_opt, groups_opt = A, areas, groups
+        # a face that no candidate set can give its requirement is planned for the most it can
+        # get (BEST_EFFORT of what every candidate together covers), its specs then unreachable
+        best = group_coverage(A, areas, groups, range(A.shape[0]))
+        unmet_groups = {g for g, (_, r) in enumerate(groups) if best[g] + 1e-9 < r}
+        groups_plan = [(idx, BEST_EFFORT * best[g] if g in unmet_groups else r) for g, (idx, r) in enumerate(groups)]
+        A_opt, areas_opt, groups_opt = A, areas, groups_plan
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
-                part, scanner, cands, roi_mask, A, areas, groups, cost, robust, shortlist, seed, scale, say)
+                part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say)
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -210,8 +222,6 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                                 "share": float(loo.mean())}
             solver["robust"] = robust_info
         chosen = [i for j in chosen for i in members[j]]
-        unmet_groups = {g for g in res.unmet if g < len(groups)}
-        best = group_coverage(A, part.areas[roi_idx], groups, range(A.shape[0]))
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}
     else:
         chosen, unmet_groups = [], set(range(len(groups)))
