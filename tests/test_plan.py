@@ -206,3 +206,32 @@ def test_a_face_short_of_its_requirement_still_gets_what_the_candidates_can_give
     assert 0.05 < best < 0.5
     assert len(p.poses) >= 1
     assert p.specs[0]["predicted"]["simulated"]["5"] >= BEST_EFFORT * best - 1e-9
+
+
+def test_a_plate_larger_than_the_field_of_view_is_tiled_by_face_normal_views():
+    """A 400 x 250 mm plate's top (100 000 mm², 14 near fields of view) gets enough face-normal
+    views to tile it, spread over it; the FOV-only plan covers its top where one view per face
+    (the cap around the plate's centre and one normal) cannot."""
+    from scenes import box_mesh
+    from vpp.planning.candidates import generate_candidates, normals_for_face
+    from vpp.simulation.part import Part
+
+    v, t = box_mesh([-200, -125, 0], [200, 125, 10], subdivisions=5)
+    n = Part(v.astype(float), t.astype(np.int64), np.ones(len(t), np.int64)).normals
+    plate = Part(v.astype(float), t.astype(np.int64), np.where(n[:, 2] > 0.9, 1, 2).astype(np.int64), name="plate")
+    scanner = Scanner.preset()
+    k = normals_for_face(400 * 250, scanner)
+    w, h = scanner.measurement_volume.fov_near
+    assert k == int(np.ceil(400 * 250 / (0.5 * w * h)))
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.95}]}, plate)
+    opts = dict(n_cap=8, rolls_deg=(0.0,))
+    cands = generate_candidates(plate, scanner, roi.mask(plate), **opts)
+    normal = np.array([c.T_part_scanner[:3, 3] for c in {c.view: c for c in cands if c.kind == "normal"}.values()])
+    assert len(normal) == k
+    # spread: no two views closer than a third of the near field of view's width
+    d = np.linalg.norm(normal[:, None, :2] - normal[None, :, :2], axis=-1) + 1e9 * np.eye(k)
+    assert d.min() > w / 3
+    tiled = plan(plate, roi, scanner, coverage="fov", candidate_options=opts)
+    single = plan(plate, roi, scanner, coverage="fov", candidate_options=dict(opts, normals_per_face=1))
+    assert tiled.ok and tiled.specs[0]["predicted"]["fov"]["1"] >= 0.95
+    assert not single.ok and single.specs[0]["status"] == "unreachable"

@@ -5,7 +5,9 @@ Two families, as in the paper's acquisition and in view planning practice:
 - **Sphere cap** (the paper's sampling): view directions spread uniformly (Fibonacci lattice) over
   a cap of half-angle ``cap_deg`` around the part's up axis (+z: parts stand on a table at z = 0),
   the scanner at each standoff from the ROI's centre, looking at it.
-- **Face normals**: for each ROI face, a few area-weighted sample points with their normals; the
+- **Face normals**: for each ROI face, points with their normals: the face's middle (the triangle
+  nearest its area-weighted centroid) and, on a face larger than the field of view, more points
+  spread over it so that their views tile it; the
   scanner looks at the point along −n from each standoff (the view that sees that face best),
   and from directions raised 20° and 40° above the normal towards +z (a wall's straight-on view
   would put the scanner's body into the table), at the middle of the range.
@@ -103,8 +105,41 @@ def body_collides(part: Part, T_part_scanner: np.ndarray, table_z: float | None 
 EXPOSURES_US = (250.0, 1000.0, 4000.0, 16000.0)
 
 
+#: Face-normal views of a face larger than the field of view: one per this share of the near
+#: field of view's area (so that neighbouring views overlap), at most MAX_NORMALS_PER_FACE.
+NORMAL_TILE_SHARE = 0.5
+MAX_NORMALS_PER_FACE = 48
+
+
+def normals_for_face(area_mm2: float, scanner: Scanner) -> int:
+    """Face-normal views for a face of ``area_mm2``: 1 for a face within the field of view,
+    else enough that their footprints (:data:`NORMAL_TILE_SHARE` of the near field of view
+    each) tile it, up to :data:`MAX_NORMALS_PER_FACE`."""
+    w, h = scanner.measurement_volume.fov_near
+    return int(np.clip(np.ceil(area_mm2 / (NORMAL_TILE_SHARE * w * h)), 1, MAX_NORMALS_PER_FACE))
+
+
+def _spread(points: np.ndarray, weights: np.ndarray, k: int, rng) -> np.ndarray:
+    """k indices into ``points`` (a face's triangle barycentres, ``weights`` their areas'
+    shares) spread over them: first the one nearest to the area-weighted centroid (the middle of
+    the face, on it), then each next the farthest from those picked among an area-weighted draw
+    of 32·k (farthest-point sampling, so that views tile a large face instead of clustering)."""
+    first = int(np.argmin(np.linalg.norm(points - weights @ points, axis=1)))
+    if k <= 1:
+        return np.array([first])
+    pool = np.unique(np.concatenate([[first], rng.choice(len(points), size=min(len(points), 32 * k),
+                                                         replace=False, p=weights)]))
+    picked = [first]
+    d = np.linalg.norm(points[pool] - points[first], axis=1)
+    while len(picked) < min(k, len(pool)):
+        j = int(np.argmax(d))
+        picked.append(int(pool[j]))
+        d = np.minimum(d, np.linalg.norm(points[pool] - points[pool[j]], axis=1))
+    return np.array(picked)
+
+
 def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n_cap: int = 30,
-                        cap_deg: float = 60.0, normals_per_face: int = 1, standoffs: tuple | None = None,
+                        cap_deg: float = 60.0, normals_per_face: int | None = None, standoffs: tuple | None = None,
                         rolls_deg: tuple = (0.0, 90.0), exposures_us: tuple | None = None,
                         max_tilt_deg: float = 85.0, table_z: float | None = 0.0,
                         elevations_deg: tuple = (0.0, 20.0, 40.0), normal_standoffs: tuple | None = None,
@@ -112,7 +147,8 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
     """Candidate scans for the ROI triangles ``roi_mask`` (see the module docstring).
 
     Defaults: cap standoffs at 35 % and 65 % of the measurement range, face-normal views at its
-    middle; exposures 250, 1000, 4000 and 16000 µs (a factor 4 apart, clipped to the scanner's
+    middle, one per face or, on a face larger than the field of view, enough to tile it
+    (:func:`normals_for_face`; ``normals_per_face`` sets a fixed number instead); exposures 250, 1000, 4000 and 16000 µs (a factor 4 apart, clipped to the scanner's
     range): on glossy metal a near-specular view saturates beyond a few hundred µs while a view
     tilted by 40–50° decodes only at several ms (measured on the twin, benchmarks/RESULTS.md).
     """
@@ -138,7 +174,10 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
     for f in faces:
         tri = idx[part.face_ids[idx] == f]
         w = part.areas[tri] / part.areas[tri].sum()
-        picks = rng.choice(tri, size=min(normals_per_face, len(tri)), replace=False, p=w)
+        if normals_per_face is None:
+            picks = tri[_spread(part.barycentres[tri], w, normals_for_face(float(part.areas[tri].sum()), scanner), rng)]
+        else:
+            picks = rng.choice(tri, size=min(normals_per_face, len(tri)), replace=False, p=w)
         for t in picks:
             p, n = part.barycentres[t], part.normals[t]
             if n[2] < -0.2:

@@ -228,7 +228,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         achievable = {f: 0.0 for f in group_faces}
         solver = {"status": "no candidates", "objective": None, "bound": None, "gap": None,
                   "seconds": 0.0, "greedy": None, "candidates": 0}
-    say(f"set cover: {len(chosen)} poses ({solver['status']}, gap {solver['gap']})")
+    n_robot = solver.get("robot_poses", len(chosen))
+    say(f"set cover: {n_robot} poses" + (f" ({len(chosen)} scans)" if n_robot != len(chosen) else "")
+        + f" ({solver['status']}, gap {solver['gap']})")
     poses = [PlannedPose(cands[i].T_part_scanner, cands[i].exposure_us,
                          (np.degrees(joints[cands[i].view]).tolist() if cands[i].view in joints else None),
                          i, cands[i].kind) for i in chosen]
