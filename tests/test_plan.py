@@ -235,3 +235,20 @@ def test_a_plate_larger_than_the_field_of_view_is_tiled_by_face_normal_views():
     single = plan(plate, roi, scanner, coverage="fov", candidate_options=dict(opts, normals_per_face=1))
     assert tiled.ok and tiled.specs[0]["predicted"]["fov"]["1"] >= 0.95
     assert not single.ok and single.specs[0]["status"] == "unreachable"
+
+
+def test_a_part_out_of_the_robots_reach_is_reported_with_the_remedy(box):
+    """The box 1.5 m from the UR5e's base (reach 850 mm): no candidate is reachable, the top's
+    spec is unreachable, and the reason says that poses out of reach would see it, and what to do."""
+    from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot
+
+    T = np.array(DEFAULT_T_BASE_PART, float)
+    T[:3, 3] = [1500.0, 0.0, 0.0]
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}, box)
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=Robot(part_in_base=T))
+    assert p.specs[0]["status"] == "unreachable" and not p.poses
+    assert "1 (up to 100% visible)" in p.specs[0]["reason"] and "--part-in-base" in p.specs[0]["reason"]
+    # within reach the reason has no such remedy (the bottom is unseen from anywhere)
+    roi = parse_roi({"specs": [{"name": "bottom", "type": "flatness", "faces": [2]}]}, box)
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=Robot())
+    assert p.specs[0]["status"] == "unreachable" and "--part-in-base" not in p.specs[0]["reason"]

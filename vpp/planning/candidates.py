@@ -3,7 +3,8 @@
 Two families, as in the paper's acquisition and in view planning practice:
 
 - **Sphere cap** (the paper's sampling): view directions spread uniformly (Fibonacci lattice) over
-  a cap of half-angle ``cap_deg`` around the part's up axis (+z: parts stand on a table at z = 0),
+  a cap of half-angle ``cap_deg`` around the part's up axis (+z: the part stands on a table
+  under its lowest point, ``table_z``),
   the scanner at each standoff from the ROI's centre, looking at it.
 - **Face normals**: for each ROI face, points with their normals: the face's middle (the triangle
   nearest its area-weighted centroid) and, on a face larger than the field of view, more points
@@ -141,7 +142,7 @@ def _spread(points: np.ndarray, weights: np.ndarray, k: int, rng) -> np.ndarray:
 def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n_cap: int = 30,
                         cap_deg: float = 60.0, normals_per_face: int | None = None, standoffs: tuple | None = None,
                         rolls_deg: tuple = (0.0, 90.0), exposures_us: tuple | None = None,
-                        max_tilt_deg: float = 85.0, table_z: float | None = 0.0,
+                        max_tilt_deg: float = 85.0, table_z: float | str | None = "bottom",
                         elevations_deg: tuple = (0.0, 20.0, 40.0), normal_standoffs: tuple | None = None,
                         seed: int = 0) -> list[Candidate]:
     """Candidate scans for the ROI triangles ``roi_mask`` (see the module docstring).
@@ -153,6 +154,8 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
     tilted by 40–50° decodes only at several ms (measured on the twin, benchmarks/RESULTS.md).
     """
     vol = scanner.measurement_volume
+    if table_z == "bottom":  # the part rests on its lowest point, whatever its CAD origin
+        table_z = float(part.bounds[0, 2])
     if standoffs is None:
         standoffs = tuple(vol.near + f * (vol.far - vol.near) for f in (0.35, 0.65))
     if normal_standoffs is None:

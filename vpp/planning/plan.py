@@ -154,8 +154,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         ok, q = robot.reachable([first[v].T_part_scanner for v in views])
         reach = {v: bool(o) for v, o in zip(views, ok)}
         joints = {v: qq for v, qq, o in zip(views, q, ok) if o}
+        out_of_reach = [c for c in cands if not reach[c.view]]
         cands = [c for c in cands if reach[c.view]]
         say(f"{len(cands)} candidates reachable by the robot")
+    else:
+        out_of_reach = []
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
                         predictor=predictor, progress=say, terms=terms) if cands else None
     req = face_requirements(roi)
@@ -250,6 +253,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms)
     unmet_faces = {group_faces[g] for g in unmet_groups}
+    # what the poses the robot cannot reach would have seen of those faces: the likely cause
+    beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
     specs = []
     for s in roi.specs:
         faces = tuple(s.faces) + tuple(s.datums)
@@ -265,6 +270,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             why = (f"faces {bad} cannot reach {s.required_coverage:.0%} coverage from any reachable "
                    f"candidate pose under the {coverage} model (at most "
                    + ", ".join(f"{f}: {achievable[f]:.0%}" for f in bad) + ")")
+            far = [f for f in bad if f in beyond]
+            if far:
+                why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
+                    f"{f} (up to {beyond[f]:.0%} visible)" for f in far) + ": place the part elsewhere in "
+                    "the robot's base frame (--part-in-base X Y Z)")
         else:
             status = "unmet"
             why = f"faces {short} below {s.required_coverage:.0%} with at most {max_poses} poses"
@@ -275,6 +285,23 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         specs.append(spec)
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
+
+
+def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views: int = 400) -> dict[int, float]:
+    """Face → the share of its area theoretically visible from the union of the candidate views
+    that the robot cannot reach, for those of ``faces`` where that is more than ``achievable``
+    (what the reachable candidates give them) by at least 5 %: faces that a robot placed
+    differently would see better."""
+    from vpp.coverage.visibility import visible
+
+    if not out_of_reach:
+        return {}
+    mask = np.isin(part.face_ids, list(faces))
+    seen = np.zeros(part.n_triangles, bool)
+    for c in list({c.view: c for c in out_of_reach}.values())[:max_views]:
+        seen |= visible(part, scanner, c.config(), mask=mask)
+    share = face_coverage(part, seen, faces)
+    return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
 
 
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say):
