@@ -8,6 +8,7 @@ learned when a model is available; ``MODEL:K`` plans with redundancy K, every co
 covered by K poses; ``MODEL~R`` plans robust to R what-if setups (:mod:`vpp.planning.robust`, on
 ``--shortlist`` views); ``MODELxN`` lets a robot pose take up to N exposures (the count of
 poses is then of robot poses; each exposure is a scan, registered and labelled on its own);
+a ``plan.json`` made before for the part (``vpp plan``) is executed as it stands;
 ``MODEL@terms.json`` switches those physics terms on in the simulated model),
 then each plan executed under ``--draws`` seeded nuisance draws
 of the reality twin (every physics term on, :mod:`vpp.simulation.twin`; one setup per execution:
@@ -34,7 +35,7 @@ import numpy as np
 
 from vpp.coverage.label import label_recording
 from vpp.coverage.register import MeshDistance
-from vpp.planning.plan import face_requirements, plan, robot_visits
+from vpp.planning.plan import Plan, PlannedPose, face_requirements, plan, robot_visits
 from vpp.planning.reach import Robot
 from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
@@ -65,6 +66,14 @@ def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, dista
             _, cov, _ = label_recording(part, scanner, scan.recording(), strict=False, distance=distance)
             covered |= cov
     return covered
+
+
+def saved_plan(path) -> Plan:
+    """A plan.json (DESIGN's format, as `vpp plan` writes it) as a :class:`Plan` to execute."""
+    d = json.loads(Path(path).read_text())
+    poses = [PlannedPose(np.asarray(q["T_part_scanner"], float), float(q["exposure_us"]), q.get("joints_deg"))
+             for q in d["poses"]]
+    return Plan(poses, d["specs"], d["coverage_model"], d.get("solver", {}), d.get("inputs", {}))
 
 
 def met(part, covered, req) -> dict[int, bool]:
@@ -114,16 +123,23 @@ def main() -> None:
         distance = MeshDistance(part.vertices, part.triangles)  # shared by every labelling of the part
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
         for variant in args.models:
-            v = VARIANT.fullmatch(variant)
-            if v is None:
-                raise SystemExit(f"first_time_right.py: a model is MODEL[:K][~R][xN][@terms.json], got {variant!r}")
-            model, k, robust, per_pose, terms_path = v.group("model", "k", "r", "e", "terms")
-            t0 = time.perf_counter()
-            p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
-                     predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
-                     robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
-                     exposures_per_pose=int(per_pose or 1))
-            seconds = time.perf_counter() - t0
+            if variant.endswith(".json"):  # a plan.json made before (by `vpp plan`) for this part
+                p = saved_plan(variant)
+                seconds = float(p.solver.get("seconds_total", float("nan")))
+                robust = p.solver.get("robust", {}).get("setups", 0)
+                k, per_pose = p.solver.get("redundancy", 1), p.solver.get("exposures_per_pose", 1)
+            else:
+                v = VARIANT.fullmatch(variant)
+                if v is None:
+                    raise SystemExit("first_time_right.py: a model is MODEL[:K][~R][xN][@terms.json] or a "
+                                     f"plan.json, got {variant!r}")
+                model, k, robust, per_pose, terms_path = v.group("model", "k", "r", "e", "terms")
+                t0 = time.perf_counter()
+                p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
+                         predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
+                         robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
+                         exposures_per_pose=int(per_pose or 1))
+                seconds = time.perf_counter() - t0
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
             for draw in range(args.draws):
