@@ -35,7 +35,7 @@ import numpy as np
 
 from vpp.coverage.label import label_recording
 from vpp.coverage.register import MeshDistance
-from vpp.planning.plan import Plan, PlannedPose, face_requirements, plan, robot_visits
+from vpp.planning.plan import Plan, face_requirements, plan, robot_visits
 from vpp.planning.reach import Robot
 from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
@@ -66,14 +66,6 @@ def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, dista
             _, cov, _ = label_recording(part, scanner, scan.recording(), strict=False, distance=distance)
             covered |= cov
     return covered
-
-
-def saved_plan(path) -> Plan:
-    """A plan.json (DESIGN's format, as `vpp plan` writes it) as a :class:`Plan` to execute."""
-    d = json.loads(Path(path).read_text())
-    poses = [PlannedPose(np.asarray(q["T_part_scanner"], float), float(q["exposure_us"]), q.get("joints_deg"))
-             for q in d["poses"]]
-    return Plan(poses, d["specs"], d["coverage_model"], d.get("solver", {}), d.get("inputs", {}))
 
 
 def met(part, covered, req) -> dict[int, bool]:
@@ -124,7 +116,7 @@ def main() -> None:
         fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
         for variant in args.models:
             if variant.endswith(".json"):  # a plan.json made before (by `vpp plan`) for this part
-                p = saved_plan(variant)
+                p = Plan.load(variant)
                 seconds = float(p.solver.get("seconds_total", float("nan")))
                 robust = p.solver.get("robust", {}).get("setups", 0)
                 k, per_pose = p.solver.get("redundancy", 1), p.solver.get("exposures_per_pose", 1)

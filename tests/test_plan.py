@@ -252,3 +252,14 @@ def test_a_part_out_of_the_robots_reach_is_reported_with_the_remedy(box):
     roi = parse_roi({"specs": [{"name": "bottom", "type": "flatness", "faces": [2]}]}, box)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=Robot())
     assert p.specs[0]["status"] == "unreachable" and "--part-in-base" not in p.specs[0]["reason"]
+
+
+def test_plan_json_loads_back(box, tmp_path):
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}, box)
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)
+    p.save(tmp_path / "plan.json")
+    from vpp.planning.plan import Plan
+
+    q = Plan.load(tmp_path / "plan.json")
+    assert q.to_dict() == json.loads((tmp_path / "plan.json").read_text())
+    assert q.robot_poses == p.robot_poses and q.ok == p.ok

@@ -100,6 +100,14 @@ class Plan:
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
+    @classmethod
+    def load(cls, path: str | Path) -> "Plan":
+        """A plan.json (DESIGN's format) as written by :meth:`save` (no coverage arrays)."""
+        d = json.loads(Path(path).read_text())
+        poses = [PlannedPose(np.asarray(q["T_part_scanner"], float), float(q["exposure_us"]), q.get("joints_deg"))
+                 for q in d["poses"]]
+        return cls(poses, d["specs"], d["coverage_model"], d.get("solver", {}), d.get("inputs", {}))
+
 
 def robot_visits(transforms) -> list[list[int]]:
     """The scans of a plan grouped into robot poses: runs of consecutive scans whose
