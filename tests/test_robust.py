@@ -178,3 +178,27 @@ def test_leave_one_out_counts_the_setups_a_plan_made_without_them_misses():
     # with only the setups that candidate 0 meets, every left-out setup is met
     A2, areas2, groups2 = stack(base, [s1, s2], np.ones(2), groups)
     assert leave_one_out(A2, areas2, groups2, len(groups)).all()
+
+
+def test_report_flags_a_spec_its_worst_what_if_setup_leaves_short(tmp_path):
+    """The status is the coverage model's; a robust plan's report marks a spec 'at risk' when a
+    face of it falls below the requirement in the worst what-if setup."""
+    from vpp.planning.plan import Plan, PlannedPose
+    from vpp.planning.report import write_report
+
+    box = faced_box()
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.5},
+                               {"name": "side", "type": "surface", "faces": [3], "required_coverage": 0.2}]}, box)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = 250.0
+    specs = [{"name": n, "faces": [f], "required_coverage": r, "predicted": {"learned": None, "fov": {str(f): 1.0},
+              "simulated": {str(f): 0.9}}, "status": "ok"} for n, f, r in (("top", 1, 0.5), ("side", 3, 0.2))]
+    solver = {"status": "optimal", "objective": 1.0, "bound": 1.0, "gap": 0.0, "seconds": 0.1,
+              "robust": {"setups": 3, "views": 2, "setups_met": 2, "faces": {"1": {"worst": 0.7}, "3": {"worst": 0.1}}}}
+    p = Plan([PlannedPose(T, 500.0)], specs, "simulated", solver, {},
+             {m: np.zeros(box.n_triangles, bool) for m in ("fov", "simulated")})
+    write_report(tmp_path, box, Scanner.preset(), p, roi.mask(box))
+    html = (tmp_path / "report.html").read_text()
+    assert "<tr class='ok'><td>top" in html and "<tr class='at-risk'><td>side" in html
+    assert "faces 3 below 20% in the worst what-if setup" in html

@@ -87,9 +87,16 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
             worst = {str(f): robust["faces"].get(str(f), {}).get("worst") for f in s["faces"]}
             cells.append(", ".join(f"{f}: {'—' if v is None else f'{v:.0%}'}" for f, v in worst.items()))
         badge = {"ok": "ok", "unmet": "unmet", "unreachable": "unreachable"}.get(s["status"], s["status"])
+        note = s.get("reason", "")
+        if robust:
+            # the status is the coverage model's; say where the worst what-if setup falls short
+            low = [f for f, v in worst.items() if v is not None and v + 1e-9 < s["required_coverage"]]
+            if low and badge == "ok":
+                badge = "at-risk"
+                note = f"faces {', '.join(low)} below {s['required_coverage']:.0%} in the worst what-if setup"
         rows.append(f"<tr class='{badge}'><td>{e(s['name'])}</td><td>{e(', '.join(map(str, s['faces'])))}</td>"
                     f"<td>{s['required_coverage']:.0%}</td>" + "".join(f"<td>{e(c)}</td>" for c in cells)
-                    + f"<td>{e(s['status'])}{'<br><small>' + e(s.get('reason', '')) + '</small>' if s.get('reason') else ''}</td></tr>")
+                    + f"<td>{e(s['status'])}{'<br><small>' + e(note) + '</small>' if note else ''}</td></tr>")
     pose_rows = []
     for i, p in enumerate(plan.poses, 1):
         t = p.T_part_scanner[:3, 3]
@@ -113,7 +120,7 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
 body {{ font-family: sans-serif; margin: 24px; color: #222; }}
 table {{ border-collapse: collapse; margin: 12px 0; font-size: 14px; }}
 td, th {{ border: 1px solid #ccc; padding: 4px 8px; text-align: left; vertical-align: top; }}
-tr.ok td:last-child {{ background: #d8f0dc; }} tr.unmet td:last-child, tr.unreachable td:last-child {{ background: #f8d7d0; }}
+tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ background: #fbe8b8; }} tr.unmet td:last-child, tr.unreachable td:last-child {{ background: #f8d7d0; }}
 .legend span {{ display: inline-block; width: 14px; height: 14px; margin: 0 4px 0 14px; vertical-align: middle; }}
 </style></head><body>
 <h1>Scan plan for {e(part.name)}</h1>
