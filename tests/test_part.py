@@ -10,7 +10,7 @@ import trimesh
 
 from conftest import EXAMPLES, NIST, assert_close
 from vpp.errors import PartError
-from vpp.simulation.part import load_part, split_at_sharp_edges
+from vpp.simulation.part import load_part, mesh_edge_length, split_at_sharp_edges
 from vpp.simulation.plyio import write_mesh_ply
 
 HOLE = (12.0, 15.0, 6.0)     # axis x, y and radius of the through hole
@@ -105,6 +105,26 @@ def test_chord_error_bound(block_step, edge_length, surface):
     assert off < 1e-6
     # the bound is not met by accident: a coarse mesher with no curvature sizing breaks it
     assert ratio > 0.005
+
+
+def test_edge_length_is_coarsened_to_a_triangle_budget(block_step):
+    """A part that would exceed the budget at 0.5 mm is meshed coarser, to about the budget; the
+    estimate behind it (area / (√3/4 ε_l²)) matches what gmsh gives at 0.5 mm."""
+    path, areas, _ = block_step
+    area = float(areas.sum())
+    assert mesh_edge_length(1e6, None, 10**6) == pytest.approx((4 / 3 ** 0.5) ** 0.5)
+    assert mesh_edge_length(1e6, 2.0, 10**6) == 2.0  # already coarse enough
+    assert mesh_edge_length(1e6, 0.5, None) == 0.5
+    fine = load_part(path, edge_length=None)  # ~52 000 triangles: under the default budget
+    assert fine.n_triangles == pytest.approx(area / (3 ** 0.5 / 4 * 0.25), rel=0.05)
+    said = []
+    coarse = load_part(path, edge_length=None, max_triangles=8000, progress=said.append)
+    assert coarse.n_triangles == pytest.approx(8000, rel=0.2)
+    assert any("meshing at 1.28 mm" in m for m in said)
+    assert_close(coarse.face_areas[1], fine.face_areas[1], rtol=5e-3, what="face area after coarsening")
+    # a given edge length is kept unless a budget is given with it
+    assert load_part(path, edge_length=3.0).n_triangles < 8000 / 2
+    assert load_part(path, edge_length=0.5, max_triangles=8000).n_triangles == coarse.n_triangles
 
 
 def test_step_units_are_converted_to_mm(tmp_path, block_step):

@@ -16,7 +16,7 @@ def plan(part, roi, scanner=None, **options):
     """Plan the scans of a part's GPS specifications (the library form of ``vpp plan``).
 
     ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
-    default 1 mm, or a mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
+    default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
     ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). Other options go to :func:`vpp.planning.plan.plan` (``coverage``, ``max_poses``,
     ``robot``, ``refine``, ``seed``, ...). Returns a :class:`vpp.planning.plan.Plan`; its
@@ -26,11 +26,12 @@ def plan(part, roi, scanner=None, **options):
 
     from vpp.planning.plan import plan as _plan
     from vpp.planning.roi import load_roi
-    from vpp.simulation.part import Part, load_part
+    from vpp.simulation.part import MAX_TRIANGLES, Part, load_part
     from vpp.simulation.scanner import Scanner
 
     if not isinstance(part, Part):
-        part = load_part(part, edge_length=options.pop("edge_length", 1.0))
+        part = load_part(part, edge_length=options.pop("edge_length", 1.0),
+                         max_triangles=options.pop("max_triangles", MAX_TRIANGLES))
     if isinstance(roi, (str, Path)):
         roi = load_roi(roi, part)
     if not isinstance(scanner, Scanner):

@@ -36,8 +36,12 @@ def _progress(quiet: bool):
 
 def _add_part_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("part", help="STEP (.step/.stp) or mesh (.ply/.obj/.stl) file")
-    p.add_argument("--edge-length", type=float, default=0.5, metavar="MM",
-                   help="STEP meshing: target edge length ε_l in mm (default 0.5)")
+    p.add_argument("--edge-length", type=float, default=None, metavar="MM",
+                   help="STEP meshing: target edge length ε_l in mm (default 0.5, coarser where that "
+                        "would give more than --max-triangles)")
+    p.add_argument("--max-triangles", type=int, default=None, metavar="N",
+                   help="STEP meshing: at most about N triangles, coarsening ε_l as needed (default "
+                        "1000000 when --edge-length is not given)")
     p.add_argument("--chord-error", type=float, default=0.05, metavar="FRACTION",
                    help="STEP meshing: chord error ε_c as a fraction of the edge length (default 0.05)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
@@ -52,7 +56,8 @@ def _add_scanner_arg(p: argparse.ArgumentParser) -> None:
 def _load_part(args, say):
     from vpp.simulation.part import load_part
 
-    return load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say)
+    return load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
+                     max_triangles=args.max_triangles)
 
 
 def _load_scanner(args):

@@ -46,6 +46,14 @@ from vpp.simulation.jsonio import readonly
 
 EDGE_LENGTH_MM = 0.5
 CHORD_ERROR = 0.05
+#: triangles a STEP part is meshed into at most, unless the caller asks for an edge length: the
+#: planner's matrices and the reality twin scale with it, and a part of 800 × 450 mm at 0.5 mm is
+#: 7.5 M triangles and 8 min of gmsh (NIST CTC 01) for no gain in what a scan can resolve
+MAX_TRIANGLES = 1_000_000
+#: mm² per triangle of edge ε_l is this × ε_l²: √3/4 for equilateral triangles; gmsh's
+#: frontal-Delaunay triangles at size ε_l come out close to it (CTC 01: 477 494 triangles at
+#: 2 mm on 0.84 m² of surface, 0.44 ε_l² each)
+_TRIANGLE_AREA = 3 ** 0.5 / 4
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 STEP_SUFFIXES = (".step", ".stp")
 
@@ -172,9 +180,16 @@ class Part:
 # loading
 
 
-def load_part(path: str | Path, edge_length: float = EDGE_LENGTH_MM, chord_error: float = CHORD_ERROR,
-              sharp_angle_deg: float = 30.0, progress: Callable[[str], None] | None = None) -> Part:
+def load_part(path: str | Path, edge_length: float | None = EDGE_LENGTH_MM, chord_error: float = CHORD_ERROR,
+              sharp_angle_deg: float = 30.0, progress: Callable[[str], None] | None = None,
+              max_triangles: int | None = None) -> Part:
     """Read a part from STEP (meshed) or PLY/OBJ/STL (used as given).
+
+    ``edge_length=None`` meshes a STEP part at ε_l = 0.5 mm, or coarser where that would give more
+    than ``max_triangles`` (default :data:`MAX_TRIANGLES`): ε_l = sqrt(area / (max · √3/4)) from
+    the B-rep's surface area, said in the progress messages (curved faces still get the finer
+    size their chord error needs, so the count can exceed the budget on small curved parts). A given ``edge_length`` is used as
+    it is, unless ``max_triangles`` is also given.
 
     Raises:
         PartError: the file is missing, empty, truncated, not a solid model, or a mesh with no
@@ -187,10 +202,14 @@ def load_part(path: str | Path, edge_length: float = EDGE_LENGTH_MM, chord_error
         raise PartError(f"{path}: the file is empty")
     suffix = path.suffix.lower()
     if suffix in STEP_SUFFIXES:
-        if not edge_length > 0 or not chord_error > 0:
+        if edge_length is None and max_triangles is None:
+            max_triangles = MAX_TRIANGLES
+        if not (edge_length is None or edge_length > 0) or not chord_error > 0:
             raise PartError(f"{path}: edge length and chord error must be positive "
                             f"(got {edge_length} mm, {chord_error})")
-        return _load_step(path, edge_length, chord_error, progress)
+        if max_triangles is not None and not max_triangles > 0:
+            raise PartError(f"{path}: the triangle budget must be positive (got {max_triangles})")
+        return _load_step(path, edge_length, chord_error, progress, max_triangles)
     if suffix in MESH_SUFFIXES:
         return _load_mesh(path, sharp_angle_deg)
     raise PartError(f"{path}: unknown part format {suffix!r}; expected one of "
@@ -231,7 +250,17 @@ def _check_step_text(path: Path) -> str:
     return text
 
 
-def _load_step(path: Path, edge_length: float, chord_error: float, progress) -> Part:
+def mesh_edge_length(area_mm2: float, edge_length: float | None, max_triangles: int | None) -> float:
+    """The ε_l a STEP part of this surface area is meshed at: ``edge_length`` (0.5 mm when None),
+    made coarser where it would give more than ``max_triangles`` (none: no limit)."""
+    e = EDGE_LENGTH_MM if edge_length is None else float(edge_length)
+    if max_triangles is not None and area_mm2 / (_TRIANGLE_AREA * e * e) > max_triangles:
+        e = float(np.sqrt(area_mm2 / (_TRIANGLE_AREA * max_triangles)))
+    return e
+
+
+def _load_step(path: Path, edge_length: float | None, chord_error: float, progress,
+               max_triangles: int | None = None) -> Part:
     text = _check_step_text(path)
     units = step_units(text)
     say = progress or (lambda msg: None)
@@ -253,13 +282,22 @@ def _load_step(path: Path, edge_length: float, chord_error: float, progress) -> 
             if not surfaces:
                 raise PartError(f"{path}: the STEP file contains no surfaces")
             names, colors = _face_labels(gmsh, surfaces)
+            if max_triangles is not None:
+                asked = EDGE_LENGTH_MM if edge_length is None else edge_length
+                area = float(sum(gmsh.model.occ.getMass(2, t) for t in surfaces))
+                edge_length = mesh_edge_length(area, edge_length, max_triangles)
+                if edge_length > asked:
+                    say(f"{area:,.0f} mm² of surface: {asked:g} mm would give "
+                        f"~{area / (_TRIANGLE_AREA * asked * asked):,.0f} triangles; meshing at "
+                        f"{edge_length:.2f} mm for about {max_triangles:,} (curved faces get more "
+                        f"for the chord error; --edge-length sets it)")
             product = step_product_name(text) or (path.parent.name if path.stem == "part" else path.stem)
             sizes = _curvature_sizes(gmsh, edge_length, chord_error)
             gmsh.model.mesh.setSizeCallback(lambda dim, tag, x, y, z, lc: sizes.get((dim, tag), edge_length))
             gmsh.option.setNumber("Mesh.MeshSizeMax", edge_length)
             gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
             gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-            say(f"meshing {len(surfaces)} faces at {edge_length} mm, chord error {chord_error:.0%}")
+            say(f"meshing {len(surfaces)} faces at {edge_length:.3g} mm, chord error {chord_error:.0%}")
             _generate(gmsh, path)
             vertices, triangles, face_ids = _collect_mesh(gmsh, surfaces)
         finally:
