@@ -89,6 +89,8 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
+    ap.add_argument("--cache", default=None, help="what-if scan cache of MODEL~K plans (default none: planning "
+                                                  "seconds are then those of a first plan)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
     if args.quick:
@@ -130,8 +132,10 @@ def main() -> None:
                 p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
                          predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
                          robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
-                         exposures_per_pose=int(per_pose or 1))
+                         exposures_per_pose=int(per_pose or 1), cache_dir=args.cache)
                 seconds = time.perf_counter() - t0
+                # the plan itself, beside the results (to execute again, or to look at)
+                p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
             for draw in range(args.draws):
@@ -181,7 +185,7 @@ def main() -> None:
             print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{p.robot_poses:>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "scale": args.scale,
-                                                       "edge_length": args.edge_length},
+                                                       "edge_length": args.edge_length, "cache": args.cache},
                                           "results": results}, indent=2) + "\n")
 
 

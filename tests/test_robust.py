@@ -112,6 +112,36 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
     assert min(scenario_seeds(0, 2)) > 10_000 * 1000 and set(scenario_seeds(1, 2)).isdisjoint(scenario_seeds(0, 2))
 
 
+def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, monkeypatch):
+    """A second plan with more setups scans only the new setup; the cached setup's matrix is the
+    scanned one, and an entry of another part or scale is not read."""
+    from vpp.planning import robust
+    from vpp.simulation.twin import RealityTwin
+
+    scanner = Scanner.preset()
+    mask = np.ones(box.n_triangles, bool)
+    cands = generate_candidates(box, scanner, mask, seed=0, **OPTS)[:6]
+    fresh = scenario_matrices(box, scanner, cands, mask, scenario_seeds(0, 2), scale=0.15)
+    first = scenario_matrices(box, scanner, cands, mask, scenario_seeds(0, 1), scale=0.15, cache_dir=tmp_path)
+    assert (first[0] != fresh[0]).nnz == 0
+    calls = []
+    scan = RealityTwin.scan_exposures
+    monkeypatch.setattr(RealityTwin, "scan_exposures", lambda self, *a, **k: calls.append(1) or scan(self, *a, **k))
+    said = []
+    again = scenario_matrices(box, scanner, cands, mask, scenario_seeds(0, 2), scale=0.15, cache_dir=tmp_path,
+                              progress=said.append)
+    views = len({c.view for c in cands})
+    assert len(calls) == views  # setup 2 only
+    assert all((a != b).nnz == 0 for a, b in zip(again, fresh))
+    assert any(f"{views} from the cache" in m for m in said)
+    assert fresh[1].nnz > 0 and (fresh[0] != fresh[1]).nnz > 0  # the setups differ: the test can fail
+    calls.clear()
+    scenario_matrices(box, scanner, cands, mask, scenario_seeds(0, 1), scale=0.2, cache_dir=tmp_path)
+    assert len(calls) == views  # another scale: nothing reused
+    assert not list(tmp_path.rglob("*.tmp"))
+    assert robust.default_cache_dir().name == "vpp"
+
+
 def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     import json
 

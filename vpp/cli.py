@@ -209,7 +209,12 @@ def cmd_plan(args) -> int:
 
     terms = load_terms(args.terms)
     inputs["terms"] = file_hash(args.terms)
-    result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
+    cache_dir = None
+    if args.robust and not args.no_cache:
+        from vpp.planning.robust import default_cache_dir
+
+        cache_dir = args.cache or default_cache_dir()
+    result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed, cache_dir=cache_dir,
                   redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
                   exposures_per_pose=args.exposures_per_pose, robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
@@ -393,6 +398,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(full-physics scans of the short-listed views; slower; default 0: off)")
     p.add_argument("--shortlist", type=int, default=24, metavar="N",
                    help="views simulated under the what-if setups of --robust (default 24)")
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="keep the what-if scans of --robust there and reuse them in later plans "
+                        "(default $VPP_CACHE, else ~/.cache/vpp)")
+    p.add_argument("--no-cache", action="store_true", help="scan every what-if setup afresh, keep nothing")
     p.add_argument("--exposures-per-pose", type=int, default=1, metavar="N",
                    help="let one robot pose take up to N exposures (the scanner's multiple-exposure mode; "
                         "the plan then minimises robot poses; default 1)")

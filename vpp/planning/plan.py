@@ -141,8 +141,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          time_limit_s: float = 60.0, scale: float = SIMULATED_SCALE, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
-         shortlist: int = 24, exposures_per_pose: int = 1) -> Plan:
-    """Plan the scans of ``roi`` on ``part`` (see the module docstring)."""
+         shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None) -> Plan:
+    """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
+    what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.robust.WhatIfCache`)."""
     from vpp.planning.setcover import group_coverage, solve
 
     scanner = scanner or Scanner.preset()
@@ -189,7 +190,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         A_opt, areas_opt, groups_opt = A, areas, groups_plan
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
-                part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say)
+                part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say,
+                cache_dir)
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -312,7 +314,8 @@ def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views
     return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
 
 
-def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say):
+def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,
+                     cache_dir=None):
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
     rows of the base matrix beside their K what-if setups' matrices."""
     from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
@@ -323,7 +326,8 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     rows = np.array([i for i, c in enumerate(cands) if c.view in views], np.int64)
     say(f"robust: {len(views)} short-listed views ({len(rows)} candidate scans) under {k} what-if setups")
     seeds = scenario_seeds(seed, k)
-    S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say)
+    S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
+                          cache_dir=cache_dir)
     A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups)
     return A_opt, areas_opt, groups_opt, rows, {"setups": int(k), "setup_seeds": seeds, "views": len(views),
                                                 "candidates": int(len(rows))}

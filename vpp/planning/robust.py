@@ -37,6 +37,10 @@ on each face. ``views`` × K twin scans of all a view's exposures, one ICP regis
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -97,13 +101,82 @@ def shortlist_views(A: sparse.csr_matrix, areas: np.ndarray, groups, candidates:
     return picked
 
 
+def default_cache_dir() -> Path:
+    """Where ``vpp plan`` keeps what-if scans: ``$VPP_CACHE``, else ``$XDG_CACHE_HOME/vpp`` (``~/.cache/vpp``)."""
+    if os.environ.get("VPP_CACHE"):
+        return Path(os.environ["VPP_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vpp"
+
+
+def _code_hash() -> str:
+    """The source of everything a what-if scan's result depends on: a change to the twin, the
+    decoding or the labelling invalidates the cache by itself."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted((root / "simulation").rglob("*")) + [root / "coverage" / n for n in
+                                                        ("label.py", "register.py", "visibility.py")] + [Path(__file__)]:
+        if f.is_file() and f.suffix in (".py", ".json"):
+            h.update(f.relative_to(root).as_posix().encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+class WhatIfCache:
+    """What-if scans on disk, one small file per (setup, view): the ROI triangles each exposure of
+    the view acquired. The key is the content of everything the scan depends on (the part's
+    mesh, the scanner, the ROI, the twin's scale and samples, the view's pose, exposures and seeds,
+    the code), so a re-plan with more setups, another short list or other options scans only
+    what it has not scanned before, and a stale entry cannot be read. Files are written whole
+    (a temporary file renamed), so an interrupted plan leaves none half-written."""
+
+    def __init__(self, folder: str | Path, part: Part, scanner: Scanner, roi_mask: np.ndarray, scale: float,
+                 samples: int):
+        h = hashlib.sha256()
+        for a in (part.vertices, part.triangles, np.asarray(roi_mask, bool)):
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(json.dumps(scanner.to_dict(), sort_keys=True).encode())
+        h.update(f"{scale!r} {samples} {ICP_POINTS} {_code_hash()}".encode())
+        self.folder = Path(folder) / "whatif" / h.hexdigest()[:24]
+
+    def _path(self, setup: int, twin_seed: int, T: np.ndarray, exposures) -> Path:
+        h = hashlib.sha256(np.ascontiguousarray(T, float).tobytes())
+        h.update(json.dumps([int(setup), int(twin_seed), [float(e) for e in exposures]]).encode())
+        return self.folder / f"{h.hexdigest()[:32]}.npz"
+
+    def get(self, setup, twin_seed, T, exposures, n_triangles: int) -> list[np.ndarray] | None:
+        path = self._path(setup, twin_seed, T, exposures)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path) as z:
+                out = []
+                for k in range(len(exposures)):
+                    m = np.zeros(n_triangles, bool)
+                    m[z[f"e{k}"]] = True
+                    out.append(m)
+                return out
+        except (OSError, KeyError, ValueError):  # unreadable: scan again
+            return None
+
+    def put(self, setup, twin_seed, T, exposures, covered: list[np.ndarray]) -> None:
+        path = self._path(setup, twin_seed, T, exposures)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **{f"e{k}": np.flatnonzero(c).astype(np.int32) for k, c in enumerate(covered)})
+        os.replace(tmp, path)
+
+
 def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
                       setup_seeds, scale: float = 0.25, samples: int = 4,
-                      progress: Callable[[str], None] | None = None) -> list[sparse.csr_matrix]:
+                      progress: Callable[[str], None] | None = None,
+                      cache_dir: str | Path | None = None) -> list[sparse.csr_matrix]:
     """One (n_candidates, n_roi_triangles) bool matrix per what-if setup: the ROI triangles that
     the virtual scanner with that setup's physics terms acquires from each candidate (the robot
-    missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring)."""
+    missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring).
+    ``cache_dir``: keep and reuse the scans there (:class:`WhatIfCache`)."""
     say = progress or (lambda m: None)
+    cache = WhatIfCache(cache_dir, part, scanner, roi_mask, scale, samples) if cache_dir is not None else None
+    n_cached = 0
     by_view = views_of(candidates)
     distance = MeshDistance(part.vertices, part.triangles)
     # what each view can see does not depend on the setup: once per view
@@ -115,10 +188,16 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
         covered: dict[int, np.ndarray] = {}
         for view, members in by_view.items():
             cfg = candidates[members[0]].config()
-            if vis[view].any():
-                twin = RealityTwin(scanner, seed=int(setup) + 1 + int(view), scale=scale, samples=samples,
-                                   setup_seed=int(setup))
-                scans = twin.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
+            exposures = [candidates[i].exposure_us for i in members]
+            twin_seed = int(setup) + 1 + int(view)
+            hit = (cache.get(setup, twin_seed, cfg.T_part_scanner, exposures, part.n_triangles)
+                   if cache is not None and vis[view].any() else None)
+            if hit is not None:
+                covered.update(zip(members, hit))
+                n_cached += 1
+            elif vis[view].any():
+                twin = RealityTwin(scanner, seed=twin_seed, scale=scale, samples=samples, setup_seed=int(setup))
+                scans = twin.scan_exposures(part, cfg, exposures)
                 # registered (ICP from the nominal pose) and labelled as a recording is; the
                 # exposures of one view share its pose, so one registration serves them all
                 pts = [cfg.to_part(sc.points) for sc in scans]
@@ -127,10 +206,14 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
                        if len(union) else None)
                 if reg is not None:
                     pts = [transform(p, reg.T) for p in pts]
-                covered.update(zip(members, covered_triangles_sets(part, pts, mask=vis[view])))
+                sets = covered_triangles_sets(part, pts, mask=vis[view])
+                covered.update(zip(members, sets))
+                if cache is not None:
+                    cache.put(setup, twin_seed, cfg.T_part_scanner, exposures, sets)
             n_done += 1
             if n_done % 10 == 0 or n_done == n_all:
-                say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})")
+                say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})"
+                    + (f", {n_cached} from the cache" if n_cached else ""))
         out.append(roi_matrix(covered, len(candidates), roi_mask))
     return out
 
