@@ -8,6 +8,14 @@ EXAMPLES = ROOT / "vpp" / "data" / "examples"
 NIST = ROOT.parent / "shared" / "data" / "parts" / "nist"
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """What `vpp plan --robust` keeps (what-if scans) goes to a temporary folder, not ~/.cache."""
+    import os
+
+    os.environ["VPP_CACHE"] = str(tmp_path_factory.mktemp("vpp-cache"))
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
