@@ -254,6 +254,37 @@ def test_a_part_out_of_the_robots_reach_is_reported_with_the_remedy(box):
     assert p.specs[0]["status"] == "unreachable" and "--part-in-base" not in p.specs[0]["reason"]
 
 
+@pytest.mark.parametrize("up, yaw", [("-z", 0.0), ("+x", 30.0)])
+def test_a_part_laid_on_another_face_is_planned_where_it_lies(box, up, yaw):
+    """The box's bottom (face 2) rests on the table as modelled: no pose sees it. Laid upside
+    down (or on its -x side, face 4 then down), the face that now points up is planned and
+    met; the poses come back in the part's own frame: the robot's joints reach
+    T_base_part · T_part_scanner within 0.01 mm, every scanner stays above the table the part
+    now lies on, and each pose looks at the face from outside it."""
+    from vpp.planning.reach import Robot, fk, part_placement
+
+    face = {"-z": 2, "+x": 3}[up]
+    roi = parse_roi({"specs": [{"name": "flat", "type": "flatness", "faces": [face]}]}, box)
+    upright = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=Robot())
+    T_base_part = part_placement((450.0, 50.0, 0.0), up, yaw)
+    robot = Robot(part_in_base=T_base_part)
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=robot)
+    if up == "-z":
+        assert upright.specs[0]["status"] == "unreachable"
+    assert p.ok and p.poses and p.specs[0]["predicted"]["fov"][str(face)] >= 0.95
+    assert np.allclose(p.solver["part_in_base"], T_base_part)
+    placed = box.transformed(T_base_part)
+    table = placed.vertices[:, 2].min()
+    centre = box.barycentres[box.face_ids == face].mean(axis=0)
+    normal = box.normals[box.face_ids == face][0]
+    for q in p.poses:
+        T_base_scanner = T_base_part @ q.T_part_scanner
+        got = fk(np.radians(q.joints_deg)) @ robot.T_flange_scanner
+        assert np.linalg.norm(got[:3, 3] - T_base_scanner[:3, 3]) < 0.01
+        assert T_base_scanner[2, 3] > table + 50.0
+        assert (q.T_part_scanner[:3, 3] - centre) @ normal > 100.0  # in front of the face, in the part frame
+
+
 def test_plan_json_loads_back(box, tmp_path):
     roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}, box)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)

@@ -186,12 +186,10 @@ def cmd_plan(args) -> int:
     roi = load_roi(args.roi, part)
     robot = None
     if not args.no_robot:
-        from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot
+        from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
 
-        T = np.array(DEFAULT_T_BASE_PART, float)
-        if args.part_in_base:
-            T[:3, 3] = args.part_in_base
-        robot = Robot(part_in_base=T)
+        at = args.part_in_base if args.part_in_base else DEFAULT_T_BASE_PART[:3, 3]
+        robot = Robot(part_in_base=part_placement(at, args.part_up, args.part_yaw))
     predictor = None
     if args.coverage == "learned":
         from vpp.coverage.predict import load_predictor
@@ -411,6 +409,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")
     p.add_argument("--part-in-base", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                    help="part origin in the robot base frame, mm (default 500 0 0)")
+    p.add_argument("--part-up", choices=("+x", "-x", "+y", "-y", "+z", "-z"), default="+z",
+                   help="the part axis that points up in the cell: the part laid on another face "
+                        "(default +z: as in the CAD)")
+    p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
+                   help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder (plan.json, report.html, pictures)")
     p.set_defaults(func=cmd_plan)

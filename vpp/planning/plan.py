@@ -149,6 +149,17 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
+    # A part placed turned (robot.T_base_part with a rotation: laid on another face, or yawed)
+    # is planned in its placed frame, where the table is below and the sphere cap above, and its
+    # poses are turned back into the part's own frame at the end (the joints are the same).
+    turn = None
+    if robot is not None and not np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
+        turn = np.eye(4)
+        turn[:3, :3] = robot.T_base_part[:3, :3]
+        part = part.transformed(turn)
+        moved = np.eye(4)
+        moved[:3, 3] = robot.T_base_part[:3, 3]
+        placement, robot = robot.T_base_part, robot.placed_at(moved)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
     options = dict(candidate_options or {})
@@ -284,7 +295,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
                     f"{f} (up to {beyond[f]:.0%} visible)" for f in far) + ": place the part elsewhere in "
-                    "the robot's base frame (--part-in-base X Y Z)")
+                    "the robot's base frame (--part-in-base X Y Z), or turn it (--part-yaw DEG, --part-up AXIS)")
         else:
             status = "unmet"
             why = f"faces {short} below {s.required_coverage:.0%} with at most {max_poses} poses"
@@ -293,6 +304,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if why:
             spec["reason"] = why
         specs.append(spec)
+    if turn is not None:
+        for q in poses:
+            q.T_part_scanner = turn.T @ np.asarray(q.T_part_scanner, float)
+        solver["part_in_base"] = np.asarray(placement).tolist()
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
 

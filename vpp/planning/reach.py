@@ -209,6 +209,32 @@ def _translation(x, y, z) -> np.ndarray:
 #: Default part placement: on the table (the base's mounting plane), 500 mm in front of the
 #: base along base +x, part z up = base z up.
 DEFAULT_T_BASE_PART = _translation(500.0, 0.0, 0.0)
+
+#: the part axes that ``part_placement`` can turn up
+AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+def part_placement(at=(500.0, 0.0, 0.0), up: str = "+z", yaw_deg: float = 0.0) -> np.ndarray:
+    """``T_base_part`` of a part whose axis ``up`` (one of :data:`AXES`) points up in the robot's
+    base frame, turned ``yaw_deg`` about the vertical after that, its origin at ``at`` (mm): the
+    part laid on another face, or turned to show the robot another side. The rotation that
+    brings ``up`` to +z is the shortest one (about a horizontal axis; -z: half a turn about x)."""
+    if up not in AXES:
+        raise ValueError(f"part_placement: up must be one of {', '.join(AXES)}, got {up!r}")
+    a = np.array(AXES[up], float)
+    z = np.array([0.0, 0.0, 1.0])
+    if a @ z > 0.5:
+        R_up = np.eye(3)
+    elif a @ z < -0.5:
+        R_up = np.diag([1.0, -1.0, -1.0])
+    else:  # a quarter turn about the horizontal axis a × z
+        k = np.cross(a, z)
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R_up = np.eye(3) + K + K @ K
+    c, s_ = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    T = _translation(*at)
+    T[:3, :3] = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]]) @ R_up
+    return T
 #: Default scanner mount: scanner axes parallel to the flange's, +z along the flange +z (out of
 #: the flange face), projector centre 80 mm out from the flange face (a bracket plus housing).
 DEFAULT_T_FLANGE_SCANNER = _translation(0.0, 0.0, 80.0)
@@ -266,6 +292,10 @@ class Robot:
         self.limits = np.array(UR5E_LIMITS if limits is None else limits, float)
         self.q_reference = np.array(Q_HOME if q_reference is None else q_reference, float)
         self._solver = self._build_solver(max_iter)
+
+    def placed_at(self, T_base_part: np.ndarray) -> "Robot":
+        """The same robot and scanner mount with the part placed at ``T_base_part``."""
+        return Robot(T_base_part, self.T_flange_scanner, self.limits, self.q_reference)
 
     # -- solver ---------------------------------------------------------------------------------
 
