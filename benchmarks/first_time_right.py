@@ -45,8 +45,9 @@ from vpp.simulation.terms import load_terms
 from vpp.simulation.twin import RealityTwin
 
 ROOT = Path(__file__).resolve().parents[1]
-#: a benchmark model: MODEL[:redundancy][~what-if setups][x exposures per pose][@terms.json]
-VARIANT = re.compile(r"(?P<model>fov|simulated|learned)(?::(?P<k>\d+))?(?:~(?P<r>\d+))?(?:x(?P<e>\d+))?(?:@(?P<terms>.+))?")
+#: a benchmark model: MODEL[:redundancy][~what-if setups[+margin]][x exposures per pose][@terms.json]
+VARIANT = re.compile(r"(?P<model>fov|simulated|learned)(?::(?P<k>\d+))?(?:~(?P<r>\d+)(?:\+(?P<m>[0-9.]+))?)?"
+                     r"(?:x(?P<e>\d+))?(?:@(?P<terms>.+))?")
 MAX_EXTRA = 5
 
 
@@ -89,6 +90,8 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
+    ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "
+                                                               "plan's estimate from setups it has not seen)")
     ap.add_argument("--cache", default=None, help="what-if scan cache of MODEL~K plans (default none: planning "
                                                   "seconds are then those of a first plan)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
@@ -125,14 +128,15 @@ def main() -> None:
             else:
                 v = VARIANT.fullmatch(variant)
                 if v is None:
-                    raise SystemExit("first_time_right.py: a model is MODEL[:K][~R][xN][@terms.json] or a "
+                    raise SystemExit("first_time_right.py: a model is MODEL[:K][~R[+MARGIN]][xN][@terms.json] or a "
                                      f"plan.json, got {variant!r}")
-                model, k, robust, per_pose, terms_path = v.group("model", "k", "r", "e", "terms")
+                model, k, robust, margin, per_pose, terms_path = v.group("model", "k", "r", "m", "e", "terms")
                 t0 = time.perf_counter()
                 p = plan(part, roi, scanner, coverage=model, robot=robot, seed=0, redundancy=int(k or 1),
                          predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
                          robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
-                         exposures_per_pose=int(per_pose or 1), cache_dir=args.cache)
+                         exposures_per_pose=int(per_pose or 1), cache_dir=args.cache,
+                         robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
@@ -172,7 +176,9 @@ def main() -> None:
                  "exposures_per_pose": int(per_pose or 1),
                  "setups_met": p.solver.get("robust", {}).get("setups_met"),
                  # the plan's own estimate of its FTR (leave one what-if setup out)
-                 "ftr_estimate": (p.solver.get("robust", {}).get("leave_one_out") or {}).get("share"), "shortlist": args.shortlist if robust else None,
+                 "ftr_estimate": (p.solver.get("robust", {}).get("leave_one_out") or {}).get("share"),
+                 "ftr_holdout": (p.solver.get("robust", {}).get("holdout") or {}).get("share"),
+                 "robust_margin": p.solver.get("robust", {}).get("margin"), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)
                  "faces": {str(f): {"required": req[f], "min": min(v), "mean": float(np.mean(v)),

@@ -80,8 +80,10 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
     roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1], "required_coverage": 0.5},
                                {"name": "side", "type": "perpendicularity", "faces": [3], "datums": [1],
                                 "required_coverage": 0.2}]}, box)
-    p = plan(box, roi, scanner, coverage="simulated", candidate_options=OPTS, scale=0.15, robust=2, shortlist=5)
+    p = plan(box, roi, scanner, coverage="simulated", candidate_options=OPTS, scale=0.15, robust=2, shortlist=5,
+             robust_margin=0.05, holdout=1)
     info = p.solver["robust"]
+    assert info["margin"] == 0.05 and info["holdout"]["setup_seeds"] == scenario_seeds(0, 3)[2:]
     assert info["setups"] == 2 and info["setup_seeds"] == scenario_seeds(0, 2) and info["views"] <= 5
     loo = info["leave_one_out"]
     assert loo["setups"] == 2 and 0 <= loo["met"] <= 2 and loo["share"] == loo["met"] / 2
@@ -99,6 +101,16 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
         assert worst == pytest.approx(info["faces"][str(f)]["worst"], abs=1e-12)
         if not info["faces"][str(f)]["setups_unreachable"]:
             assert worst >= r - 1e-6
+        for M in mats:  # the margin: r + 0.05 where the setup's short list allows it
+            can = group_coverage(M, box.areas[roi_idx], [(cols, r)], range(M.shape[0]))[0]
+            if can >= r:
+                assert group_coverage(M, box.areas[roi_idx], [(cols, r)], rows)[0] >= min(r + 0.05, can) - 1e-9
+    # the hold-out setup (seed 3 of the plan's sequence, not planned for): the plan checked on it
+    held = scenario_matrices(box, scanner, [cands[i] for i in sub], roi.mask(box), scenario_seeds(0, 3)[2:],
+                             scale=0.15)[0]
+    ok = all(group_coverage(held, box.areas[roi_idx], [(np.flatnonzero(box.face_ids[roi_idx] == f), r)],
+                            rows)[0] >= r - 1e-9 for f, r in ((1, 0.5), (3, 0.2)))
+    assert info["holdout"]["met"] == int(ok) and info["holdout"]["setups"] == 1
     met = [all(group_coverage(M, box.areas[roi_idx], [(np.flatnonzero(box.face_ids[roi_idx] == f), r)],
                               rows)[0] >= r - 1e-9 for f, r in ((1, 0.5), (3, 0.2))) for M in mats]
     assert info["setups_met"] == sum(met) and info["setups_met_share"] == pytest.approx(sum(met) / 2)

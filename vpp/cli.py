@@ -201,6 +201,9 @@ def cmd_plan(args) -> int:
         raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
     if args.robust < 0 or args.shortlist < 1:
         raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
+    if not 0.0 <= args.robust_margin < 1.0 or args.holdout < 0:
+        raise ConfigError(f"--robust-margin must be in [0, 1) and --holdout ≥ 0, got {args.robust_margin} "
+                          f"and {args.holdout}")
     if args.exposures_per_pose < 1:
         raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
     from vpp.simulation.terms import load_terms
@@ -214,7 +217,8 @@ def cmd_plan(args) -> int:
         cache_dir = args.cache or default_cache_dir()
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed, cache_dir=cache_dir,
                   redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
-                  exposures_per_pose=args.exposures_per_pose, robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
+                  exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
+                  holdout=args.holdout if args.robust else 0, robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
@@ -396,6 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(full-physics scans of the short-listed views; slower; default 0: off)")
     p.add_argument("--shortlist", type=int, default=24, metavar="N",
                    help="views simulated under the what-if setups of --robust (default 24)")
+    p.add_argument("--robust-margin", type=float, default=0.0, metavar="FRACTION",
+                   help="under --robust, each what-if setup must give each face its requirement plus this "
+                        "(e.g. 0.05; capped at what the setup allows; default 0)")
+    p.add_argument("--holdout", type=int, default=0, metavar="M",
+                   help="under --robust, check the plan on M more what-if setups it was not made with: "
+                        "its first-time-right estimate (default 0)")
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="keep the what-if scans of --robust there and reuse them in later plans "
                         "(default $VPP_CACHE, else ~/.cache/vpp)")

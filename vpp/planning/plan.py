@@ -141,9 +141,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          time_limit_s: float = 60.0, scale: float = SIMULATED_SCALE, predictor: Callable | None = None,
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
-         shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None) -> Plan:
+         shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
+         holdout: int = 0) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
-    what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.robust.WhatIfCache`)."""
+    what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.robust.WhatIfCache`).
+    ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
+    plus this much (capped at what the setup's short list can give it), a margin for the setups
+    the plan was not made with. ``holdout``: M more what-if setups, not planned for, on which the
+    plan is checked (``solver["robust"]["holdout"]``: the share it meets in full, an estimate of
+    its first-time-right rate from setups it has not seen)."""
     from vpp.planning.setcover import group_coverage, solve
 
     scanner = scanner or Scanner.preset()
@@ -202,7 +208,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say,
-                cache_dir)
+                cache_dir, robust_margin)
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -244,6 +250,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                     time_limit=min(10.0, time_limit_s), redundancy=redundancy, progress=say)
                 robust_info["leave_one_out"] = {"met": int(loo.sum()), "setups": int(len(loo)),
                                                 "share": float(loo.mean())}
+            if holdout:
+                robust_info["holdout"] = _holdout(part, scanner, cands, roi_mask, rows, [i for j in chosen for i in members[j]],
+                                                  groups, robust, int(holdout), seed, scale, cache_dir, redundancy, say)
             solver["robust"] = robust_info
         chosen = [i for j in chosen for i in members[j]]
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}
@@ -329,12 +338,30 @@ def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views
     return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
 
 
+def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, scale, cache_dir, redundancy, say):
+    """The plan checked on M what-if setups it was not made with (the K + 1st to K + Mth of its
+    seed): per setup, does every face reach its requirement?"""
+    from vpp.planning.robust import scenario_matrices, scenario_seeds
+    from vpp.planning.setcover import group_coverage
+
+    seeds = scenario_seeds(seed, k + m)[k:]
+    say(f"hold-out: the plan under {m} what-if setups it was not made with")
+    S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
+                          cache_dir=cache_dir)
+    at = {int(r): n for n, r in enumerate(rows)}
+    sel = [at[i] for i in chosen]
+    areas = part.areas[roi_mask]
+    req = np.array([r for _, r in groups])
+    met = np.array([bool(np.all(group_coverage(M, areas, groups, sel, redundancy) >= req - 1e-9)) for M in S])
+    return {"met": int(met.sum()), "setups": int(m), "share": float(met.mean()), "setup_seeds": seeds}
+
+
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,
-                     cache_dir=None):
+                     cache_dir=None, margin: float = 0.0):
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
     rows of the base matrix beside their K what-if setups' matrices."""
     from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
-    from vpp.planning.setcover import greedy_cover
+    from vpp.planning.setcover import greedy_cover, group_coverage
 
     first = greedy_cover(A, areas, groups, cost=cost)
     views = set(shortlist_views(A, areas, groups, cands, int(n_views), first))
@@ -344,8 +371,16 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
                           cache_dir=cache_dir)
     A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups)
+    if margin > 0:
+        # each setup's requirement raised by the margin, no higher than its short list can give
+        n = len(groups)
+        for b, M in enumerate(S, start=1):
+            best = group_coverage(M, areas, groups, range(M.shape[0]))
+            for g, (idx, r) in enumerate(groups):
+                if best[g] + 1e-9 >= r:
+                    groups_opt[b * n + g] = (groups_opt[b * n + g][0], max(r, min(r + margin, float(best[g]))))
     return A_opt, areas_opt, groups_opt, rows, {"setups": int(k), "setup_seeds": seeds, "views": len(views),
-                                                "candidates": int(len(rows))}
+                                                "candidates": int(len(rows)), "margin": float(margin)}
 
 
 def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redundancy) -> dict:
