@@ -139,3 +139,46 @@ def test_one_setup_dataset_shares_the_parts_setup(tmp_path):
     with pytest.raises(VppError, match="one_setup"):
         build_dataset([EXAMPLES / "stair" / "part.step"], out, small_scanner(), n_poses=2,
                       exposures_us=(300.0,), scale=0.25, edge_length=5.0)
+
+
+def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
+    """`vpp dataset PART --recordings DIR`: recordings of another renderer (here the virtual
+    scanner with inter-reflection, saved as DESIGN's recording folders) labelled as
+    label_recording labels them, with the features and baselines, and `vpp evaluate` reads them;
+    a recording of something else is refused by name and leaves no dataset."""
+    from vpp.cli import main
+    from vpp.coverage.dataset import acquisition_poses
+    from vpp.coverage.label import label_recording
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+    from vpp.simulation.terms import make_term
+    from vpp.simulation.virtual import VirtualScanner
+
+    step = EXAMPLES / "stair" / "part.step"
+    part = load_part(step, edge_length=4.0)
+    scanner = small_scanner()
+    (tmp_path / "scanner.json").write_text(json.dumps(scanner.to_dict()))
+    vs = VirtualScanner(scanner, [make_term({"type": "interreflection"})], seed=3, scale=0.4)
+    recs = tmp_path / "recs"
+    for k, T in enumerate(acquisition_poses(part, scanner, 2)):
+        vs.scan(part, ScanConfig(T, 500.0)).recording().save(recs / f"rec_{k}", images=False)
+    out = tmp_path / "ds"
+    args = [str(step), "--recordings", str(recs), "--out", str(out), "--edge-length", "4",
+            "--scanner", str(tmp_path / "scanner.json"), "-q"]
+    assert main(["dataset"] + args) == 0
+    files = sorted(out.glob("*/scan_rec_*.npz"))
+    assert [f.stem for f in files] == ["scan_rec_0", "scan_rec_1"]
+    from vpp.simulation.recording import Recording
+
+    d = load_scan(files[0])
+    vis, cov, _ = label_recording(part, scanner, Recording.load(recs / "rec_0"))
+    assert np.array_equal(d["labels"], cov[d["triangles"]]) and set(d["triangles"]) == set(np.flatnonzero(vis))
+    assert d["features"].shape == (len(d["triangles"]), 54) and 0 < d["labels"].mean() < 1
+    assert main(["evaluate", str(out), "-q"]) == 0
+    assert "nominal simulation" in capsys.readouterr().out
+    # a recording of another part (its points 60 mm off): one message naming it, no dataset
+    bad = Recording.load(recs / "rec_1")
+    Recording(bad.config, bad.points + [0.0, 0.0, 60.0]).save(recs / "rec_2", images=False)
+    args[4] = str(tmp_path / "ds2")
+    assert main(["dataset"] + args) == 2
+    assert "rec_2" in capsys.readouterr().err and not (tmp_path / "ds2").exists()

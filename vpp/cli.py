@@ -259,6 +259,25 @@ def cmd_dataset(args) -> int:
     for p in args.parts:
         if not Path(p).is_file():
             raise VppErrorArg(f"{p}: file not found")
+    if args.recordings:
+        from vpp.coverage.dataset import recordings_dataset
+        from vpp.outdir import staged_output
+
+        if len(args.parts) != 1:
+            raise VppErrorArg("vpp dataset --recordings: name the one part the recordings are of")
+        from vpp.simulation.recording import load_recordings
+
+        recordings = load_recordings(args.recordings)
+        out = Path(args.out)
+        if out.exists():  # resuming: finished files are kept, a failure leaves none half-written
+            files = recordings_dataset(args.parts[0], recordings, out, scanner, seed=args.seed, scale=args.scale,
+                                       edge_length=args.edge_length, progress=say)
+        else:  # a new folder appears only whole
+            with staged_output(out) as stage:
+                files = recordings_dataset(args.parts[0], recordings, stage, scanner, seed=args.seed,
+                                           scale=args.scale, edge_length=args.edge_length, progress=say)
+        print(f"{len(files)} scans of recordings in {args.out}")
+        return 0
     files = build_dataset(args.parts, args.out, scanner, n_poses=args.poses, exposures_us=args.exposures,
                           seed=args.seed, scale=args.scale, edge_length=args.edge_length,
                           workers=args.workers, one_setup=args.one_setup, progress=say)
@@ -330,20 +349,12 @@ def cmd_predict(args) -> int:
 
 def cmd_diagnose(args) -> int:
     from vpp.diagnosis.diagnose import diagnose
-    from vpp.errors import RecordingError
     from vpp.outdir import staged_output
-    from vpp.simulation.recording import Recording
+    from vpp.simulation.recording import load_recordings
 
     say = _progress(args.quiet)
     scanner = _load_scanner(args)
-    root = Path(args.recordings)
-    if not root.is_dir():
-        raise RecordingError(f"{root}: not a folder of recordings")
-    folders = [root] if (root / "points.ply").exists() else sorted(
-        p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
-    if not folders:
-        raise RecordingError(f"{root}: no recording folders (each needs config.json and points.ply)")
-    recordings = [Recording.load(f) for f in folders]
+    recordings = load_recordings(args.recordings)
     part = _load_part(args, say)
     with staged_output(args.out) as out:
         result = diagnose(part, scanner, recordings, out_dir=out, seed=args.seed, scale=args.scale, progress=say)
@@ -432,6 +443,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("parts", nargs="+", help="parts (STEP or mesh)")
     _add_scanner_arg(p)
     p.add_argument("--out", required=True, help="dataset folder (resumable: finished scans are kept)")
+    p.add_argument("--recordings", default=None, metavar="DIR",
+                   help="instead of the twin's scans: recordings made elsewhere (a recording folder or a "
+                        "folder of them, config.json + points.ply each) of the one PART, labelled (ICP, "
+                        "ε_d) with their features and baselines, for vpp evaluate")
     p.add_argument("--poses", type=int, default=24, help="poses on the sphere cap per part (default 24)")
     p.add_argument("--exposures", type=float, nargs="+", default=[250.0, 1000.0, 4000.0, 16000.0], help="µs")
     p.add_argument("--scale", type=float, default=0.5, help="camera resolution of the twin's scans")

@@ -65,17 +65,28 @@ def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale
               setup_seed: int | None = None) -> dict:
     """Features, labels and baselines of one scan (arrays over the visible triangles); with
     ``setup_seed`` the twin's setup comes from it (``RealityTwin(setup_seed=...)``)."""
+    from vpp.simulation.twin import RealityTwin
+
+    twin = RealityTwin(scanner, seed=seed, scale=scale, setup_seed=setup_seed)
+    rec = twin.scan(part, config).recording(twin.describe())
+    return scan_of_recording(part, scanner, rec, seed, scale, {"twin": twin.describe()}, strict=False)
+
+
+def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: float = 0.5, meta: dict | None = None,
+                      strict: bool = True) -> dict:
+    """:func:`make_scan`'s arrays for a recording made elsewhere (a real scanner, another
+    renderer): the features of its nominal configuration, its labels (ICP from the nominal pose,
+    then ε_d), the baselines (nominal simulation at ``scale``, HPR). ``strict``: a recording
+    that does not overlap the part is an error (:class:`vpp.errors.RecordingError`)."""
     from vpp.coverage.features import features
     from vpp.coverage.label import covered_triangles, label_recording
     from vpp.coverage.visibility import hpr_visible
-    from vpp.simulation.twin import RealityTwin
     from vpp.simulation.virtual import VirtualScanner
 
+    config = rec.config
     feats = features(part, scanner, config, seed=seed)
     tri = feats.triangles
-    twin = RealityTwin(scanner, seed=seed, scale=scale, setup_seed=setup_seed)
-    rec = twin.scan(part, config).recording(twin.describe())
-    vis, cov, reg = label_recording(part, scanner, rec, strict=False)
+    vis, cov, reg = label_recording(part, scanner, rec, strict=strict)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
     nom_cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)
     hpr = hpr_visible(part, scanner, config)
@@ -87,10 +98,38 @@ def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale
         "hpr": hpr[tri],
         "T_part_scanner": config.T_part_scanner,
         "exposure_us": np.float64(config.exposure_us),
-        "meta": np.array(json.dumps({"seed": seed, "twin": twin.describe(),
+        "meta": np.array(json.dumps({"seed": seed, **(meta or {}),
                                      "icp_translation_mm": reg.translation_mm if reg else None,
                                      "points": int(len(rec.points))})),
     }
+
+
+def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path, scanner: Scanner | None = None,
+                       seed: int = 0, scale: float = 0.5, edge_length: float = 1.0,
+                       progress: Callable[[str], None] | None = None) -> list[str]:
+    """Scan files (``<out>/<part>/scan_<recording folder>.npz``, as :func:`build_dataset` writes them)
+    of recordings made elsewhere (:class:`vpp.simulation.recording.Recording`, e.g. from
+    :func:`vpp.simulation.recording.load_recordings`), for ``vpp evaluate`` and ``vpp train``.
+    Resumable (finished files are kept); a recording that does not overlap the part raises
+    :class:`vpp.errors.RecordingError` naming it, and leaves no file for it."""
+    scanner = scanner or Scanner.preset()
+    say = progress or (lambda m: None)
+    part = _part(str(part_path), edge_length)
+    folder = Path(out) / part.name.replace(" ", "_").replace("/", "_")
+    folder.mkdir(parents=True, exist_ok=True)
+    part.save_ply(folder / "mesh.ply")
+    done, start = [], time.perf_counter()
+    for i, rec in enumerate(recordings, 1):
+        name = Path(rec.source).name
+        target = folder / f"scan_{name}.npz"
+        if not target.exists():
+            data = scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)})
+            tmp = str(target) + ".partial.npz"
+            np.savez_compressed(tmp, **data)
+            os.replace(tmp, target)
+        done.append(str(target))
+        say(f"[{i}/{len(recordings)}] {name} ({(time.perf_counter() - start) / i:.1f} s per recording)")
+    return done
 
 
 @dataclass(frozen=True)
