@@ -119,6 +119,7 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
     write_report(tmp_path, box, scanner, p, roi.mask(box))
     page = (tmp_path / "report.html").read_text()
     assert f"met in {info['setups_met']} of 2 what-if setups" in page
+    assert f"On 1 what-if setup it was not made with, the plan meets every requirement in {int(ok)}" in page
     assert "worst of 2 what-if setups" in page and f"3: {info['faces']['3']['worst']:.0%}" in page
     # the what-if setups are the planner's own: not an execution's, and another seed, other setups
     assert min(scenario_seeds(0, 2)) > 10_000 * 1000 and set(scenario_seeds(1, 2)).isdisjoint(scenario_seeds(0, 2))

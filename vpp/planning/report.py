@@ -114,6 +114,10 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     if loo:
         robust_line += (f" Estimated first-time-right rate: {loo['share']:.0%} (a plan made without one setup "
                         f"meets that setup in {loo['met']} of {loo['setups']} cases).")
+    held = robust.get("holdout") if robust else None
+    if held:
+        robust_line += (f" On {held['setups']} what-if setup{'s' if held['setups'] != 1 else ''} it was not made with, the plan meets every "
+                        f"requirement in {held['met']} ({held['share']:.0%}).")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
