@@ -273,8 +273,7 @@ def test_a_part_laid_on_another_face_is_planned_where_it_lies(box, up, yaw):
         assert upright.specs[0]["status"] == "unreachable"
     assert p.ok and p.poses and p.specs[0]["predicted"]["fov"][str(face)] >= 0.95
     assert np.allclose(p.solver["part_in_base"], T_base_part)
-    placed = box.transformed(T_base_part)
-    table = placed.vertices[:, 2].min()
+    table = (box.vertices @ T_base_part[:3, :3].T + T_base_part[:3, 3])[:, 2].min()
     centre = box.barycentres[box.face_ids == face].mean(axis=0)
     normal = box.normals[box.face_ids == face][0]
     for q in p.poses:

@@ -265,7 +265,7 @@ def cmd_dataset(args) -> int:
 
         if len(args.parts) != 1:
             raise VppErrorArg("vpp dataset --recordings: name the one part the recordings are of")
-        from vpp.simulation.recording import load_recordings
+        from vpp.diagnosis import load_recordings
 
         recordings = load_recordings(args.recordings)
         out = Path(args.out)
@@ -350,7 +350,7 @@ def cmd_predict(args) -> int:
 def cmd_diagnose(args) -> int:
     from vpp.diagnosis.diagnose import diagnose
     from vpp.outdir import staged_output
-    from vpp.simulation.recording import load_recordings
+    from vpp.diagnosis import load_recordings
 
     say = _progress(args.quiet)
     scanner = _load_scanner(args)

@@ -109,7 +109,7 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
                        progress: Callable[[str], None] | None = None) -> list[str]:
     """Scan files (``<out>/<part>/scan_<recording folder>.npz``, as :func:`build_dataset` writes them)
     of recordings made elsewhere (:class:`vpp.simulation.recording.Recording`, e.g. from
-    :func:`vpp.simulation.recording.load_recordings`), for ``vpp evaluate`` and ``vpp train``.
+    :func:`vpp.diagnosis.load_recordings`), for ``vpp evaluate`` and ``vpp train``.
     Resumable (finished files are kept); a recording that does not overlap the part raises
     :class:`vpp.errors.RecordingError` naming it, and leaves no file for it."""
     scanner = scanner or Scanner.preset()

@@ -38,7 +38,7 @@ from vpp.diagnosis.explain import FIT_SPECS, Simulator, TermResult, refine, scre
 from vpp.diagnosis.locate import face_name, locate, mismatch_masks, triangle_adjacency
 from vpp.errors import ConfigError, RecordingError
 from vpp.simulation.part import Part
-from vpp.simulation.recording import Recording, load_recordings  # noqa: F401 (load_recordings: part of this API)
+from vpp.simulation.recording import Recording
 from vpp.simulation.scanner import Scanner
 
 #: The held-out gain a term needs, in absolute terms and relative to the noise of the comparison.
@@ -95,6 +95,22 @@ class Diagnosis:
                 "noise": self.noise, "evidence": self.evidence, "settings": self.settings,
                 "seconds": round(self.seconds, 2), "simulations": self.simulations,
                 "pictures": self.pictures}
+
+
+def load_recordings(folder: str | Path) -> list[Recording]:
+    """The recordings in ``folder``: the folder itself when it is one (it holds config.json), else
+    every sub-folder holding a config.json or a points.ply, in name order."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise RecordingError(f"{folder}: not a folder of recordings (no such directory)")
+    if (folder / "config.json").is_file():
+        return [Recording.load(folder)]
+    subs = sorted(p for p in folder.iterdir()
+                  if p.is_dir() and ((p / "config.json").is_file() or (p / "points.ply").is_file()))
+    if not subs:
+        raise RecordingError(f"{folder}: no recording folders in it (expected sub-folders with "
+                             "config.json and points.ply)")
+    return [Recording.load(p) for p in subs]
 
 
 def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) -> None:

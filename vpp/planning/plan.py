@@ -162,7 +162,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     if robot is not None and not np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
         turn = np.eye(4)
         turn[:3, :3] = robot.T_base_part[:3, :3]
-        part = part.transformed(turn)
+        from dataclasses import replace
+
+        from vpp.simulation.linalg import transform
+
+        part = replace(part, vertices=np.ascontiguousarray(transform(part.vertices, turn)))
         moved = np.eye(4)
         moved[:3, 3] = robot.T_base_part[:3, 3]
         placement, robot = robot.T_base_part, robot.placed_at(moved)

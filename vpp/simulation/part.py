@@ -91,15 +91,6 @@ class Part:
         for arr in (self.vertices, self.triangles, self.face_ids):
             readonly(arr)
 
-    def transformed(self, T: np.ndarray) -> "Part":
-        """The same part (triangles, faces, names in the same order) with its vertices moved by
-        the rigid transform ``T`` (4, 4): the part as placed in another frame."""
-        from dataclasses import replace
-
-        from vpp.simulation.linalg import transform
-
-        return replace(self, vertices=np.ascontiguousarray(transform(self.vertices, np.asarray(T, float))))
-
     # -- per triangle --------------------------------------------------------------------------
     @property
     def n_triangles(self) -> int:

@@ -91,19 +91,3 @@ class Recording:
                 if files:
                     images[cam] = np.stack([np.asarray(Image.open(f)) for f in files])
         return cls(config, points, intensity, images, {}, str(folder))
-
-
-def load_recordings(folder: str | Path) -> list[Recording]:
-    """The recordings in ``folder``: the folder itself when it is one (it holds config.json), else
-    every sub-folder holding a config.json or a points.ply, in name order."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise RecordingError(f"{folder}: not a folder of recordings (no such directory)")
-    if (folder / "config.json").is_file():
-        return [Recording.load(folder)]
-    subs = sorted(p for p in folder.iterdir()
-                  if p.is_dir() and ((p / "config.json").is_file() or (p / "points.ply").is_file()))
-    if not subs:
-        raise RecordingError(f"{folder}: no recording folders in it (expected sub-folders with "
-                             "config.json and points.ply)")
-    return [Recording.load(p) for p in subs]
