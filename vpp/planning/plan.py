@@ -241,7 +241,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
-                  "redundancy": int(redundancy), "robot_poses": len(chosen),
+                  # a view whose exposure sets are chosen twice (a pair and a single, say) is still
+                  # one robot pose: its scans follow each other from where the robot stands
+                  "redundancy": int(redundancy), "robot_poses": len({cands[members[j][0]].view for j in chosen}),
                   "exposures_per_pose": int(exposures_per_pose)}
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
