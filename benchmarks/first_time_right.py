@@ -92,6 +92,8 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
     ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "
                                                                "plan's estimate from setups it has not seen)")
+    ap.add_argument("--no-loo", action="store_true", help="MODEL~K plans without their leave-one-out estimate "
+                                                            "(K more set covers)")
     ap.add_argument("--cache", default=None, help="what-if scan cache of MODEL~K plans (default none: planning "
                                                   "seconds are then those of a first plan)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
@@ -136,7 +138,8 @@ def main() -> None:
                          predictor=predictor if model == "learned" else None, terms=load_terms(terms_path or None),
                          robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
                          exposures_per_pose=int(per_pose or 1), cache_dir=args.cache,
-                         robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0)
+                         robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0,
+                         leave_one_out=not args.no_loo)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))

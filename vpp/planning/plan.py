@@ -142,14 +142,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
-         holdout: int = 0) -> Plan:
+         holdout: int = 0, leave_one_out: bool = True) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.robust.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
     plus this much (capped at what the setup's short list can give it), a margin for the setups
     the plan was not made with. ``holdout``: M more what-if setups, not planned for, on which the
     plan is checked (``solver["robust"]["holdout"]``: the share it meets in full, an estimate of
-    its first-time-right rate from setups it has not seen)."""
+    its first-time-right rate from setups it has not seen). ``leave_one_out``: the leave-one-setup-out
+    estimate under ``robust`` (K more set covers; ``solver["robust"]["leave_one_out"]``)."""
     from vpp.planning.setcover import group_coverage, solve
 
     scanner = scanner or Scanner.preset()
@@ -248,11 +249,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
-            if max_poses is None and robust > 1:
+            if max_poses is None and robust > 1 and leave_one_out:
                 # the plan's first-time-right estimate: a setup it was not made with (module robust)
-                from vpp.planning.robust import leave_one_out
+                from vpp.planning.robust import leave_one_out as loo_estimate
 
-                loo = leave_one_out(A_opt, areas_opt, groups_opt, len(groups), cost=cost_opt,
+                loo = loo_estimate(A_opt, areas_opt, groups_opt, len(groups), cost=cost_opt,
                                     time_limit=min(10.0, time_limit_s), redundancy=redundancy, progress=say)
                 robust_info["leave_one_out"] = {"met": int(loo.sum()), "setups": int(len(loo)),
                                                 "share": float(loo.mean())}
