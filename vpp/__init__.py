@@ -16,7 +16,8 @@ def plan(part, roi, scanner=None, **options):
     """Plan the scans of a part's GPS specifications (the library form of ``vpp plan``).
 
     ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
-    default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
+    default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a
+    mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
     ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). Other options go to :func:`vpp.planning.plan.plan` (``coverage``, ``max_poses``,
     ``robot``, ``refine``, ``seed``, ...). Returns a :class:`vpp.planning.plan.Plan`; its

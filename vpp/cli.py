@@ -215,10 +215,11 @@ def cmd_plan(args) -> int:
         from vpp.planning.robust import default_cache_dir
 
         cache_dir = args.cache or default_cache_dir()
-    result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed, cache_dir=cache_dir,
+    result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
                   redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
                   exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
-                  holdout=args.holdout if args.robust else 0, robot=robot, refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
+                  holdout=args.holdout if args.robust else 0, cache_dir=cache_dir, robot=robot,
+                  refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                   predictor=predictor, progress=say, inputs=inputs)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
