@@ -165,6 +165,9 @@ def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
     r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
     assert main(["plan", str(mesh), "--roi", str(r), "--robust", "-1", "--out", str(tmp_path / "o"), "-q"]) == 2
+    for bad in (["--robust-margin", "1.5"], ["--robust-margin", "-0.1"], ["--holdout", "-1"]):
+        assert main(["plan", str(mesh), "--roi", str(r), "--robust", "2", *bad, "--out", str(tmp_path / "o"),
+                     "-q"]) == 2
     assert not (tmp_path / "o").exists()
 
 
