@@ -52,7 +52,7 @@ CHORD_ERROR = 0.05
 MAX_TRIANGLES = 1_000_000
 #: mm² per triangle of edge ε_l is this × ε_l²: √3/4 for equilateral triangles; gmsh's
 #: frontal-Delaunay triangles at size ε_l come out close to it (CTC 01: 477 494 triangles at
-#: 2 mm on 0.84 m² of surface, 0.44 ε_l² each)
+#: 2 mm and 1 014 914 at 1.37 mm on 0.81 m² of surface, 0.42 ε_l² each)
 _TRIANGLE_AREA = 3 ** 0.5 / 4
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 STEP_SUFFIXES = (".step", ".stp")
