@@ -152,7 +152,11 @@ def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, m
     scenario_matrices(box, scanner, cands, mask, scenario_seeds(0, 1), scale=0.2, cache_dir=tmp_path)
     assert len(calls) == views  # another scale: nothing reused
     assert not list(tmp_path.rglob("*.tmp"))
-    assert robust.default_cache_dir().name == "vpp"
+    monkeypatch.setenv("VPP_CACHE", str(tmp_path / "mine"))
+    assert robust.default_cache_dir() == tmp_path / "mine"
+    monkeypatch.delenv("VPP_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert robust.default_cache_dir() == tmp_path / "xdg" / "vpp"
 
 
 def test_cli_rejects_a_negative_setup_count(box, tmp_path):
