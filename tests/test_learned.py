@@ -174,8 +174,11 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     vis, cov, _ = label_recording(part, scanner, Recording.load(recs / "rec_0"))
     assert np.array_equal(d["labels"], cov[d["triangles"]]) and set(d["triangles"]) == set(np.flatnonzero(vis))
     assert d["features"].shape == (len(d["triangles"]), 54) and 0 < d["labels"].mean() < 1
-    assert main(["evaluate", str(out), "-q"]) == 0
-    assert "nominal simulation" in capsys.readouterr().out
+    assert main(["evaluate", str(out), "-q"]) == 0  # the shipped model beside the baselines
+    table = capsys.readouterr().out
+    assert "nominal simulation" in table and "3DSCP-Net" in table and "(2 configurations" in table
+    assert main(["evaluate", str(out), "--no-model", "-q"]) == 0
+    assert "3DSCP-Net" not in capsys.readouterr().out
     # a recording of another part (its points 60 mm off): one message naming it, no dataset
     bad = Recording.load(recs / "rec_1")
     Recording(bad.config, bad.points + [0.0, 0.0, 60.0]).save(recs / "rec_2", images=False)

@@ -320,7 +320,14 @@ def cmd_evaluate(args) -> int:
     from vpp.coverage.train import evaluate, format_table, save_report
 
     say = _progress(args.quiet)
-    report = evaluate(args.model, _scan_files(args.datasets),
+    model = None
+    if not args.no_model:
+        from vpp.coverage.predict import shipped_model_path
+
+        model = args.model or shipped_model_path()
+        if model is None:
+            say("no model shipped in this installation: the baselines only")
+    report = evaluate(model, _scan_files(args.datasets),
                       gbt_train_files=_scan_files(args.gbt_train) if args.gbt_train else None, progress=say)
     print(format_table(report))
     if args.out:
@@ -481,7 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="Table 3/4-style report of a model and the baselines")
     p.add_argument("datasets", nargs="+", help="test dataset folders or scan files")
-    p.add_argument("--model", default=None, help="model checkpoint (default: baselines only)")
+    p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
+    p.add_argument("--no-model", action="store_true", help="the baselines only")
     p.add_argument("--gbt-train", nargs="+", default=None, help="training scans for the gradient-boosting baseline")
     p.add_argument("--out", default=None, help="write the report as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
