@@ -269,6 +269,7 @@ def test_a_part_laid_on_another_face_is_planned_where_it_lies(box, up, yaw):
     T_base_part = part_placement((450.0, 50.0, 0.0), up, yaw)
     robot = Robot(part_in_base=T_base_part)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=robot)
+    assert np.allclose(upright.solver["part_in_base"], Robot().T_base_part)
     if up == "-z":
         assert upright.specs[0]["status"] == "unreachable"
     assert p.ok and p.poses and p.specs[0]["predicted"]["fov"][str(face)] >= 0.95

@@ -160,6 +160,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     # is planned in its placed frame, where the table is below and the sphere cap above, and its
     # poses are turned back into the part's own frame at the end (the joints are the same).
     turn = None
+    placement = None if robot is None else np.array(robot.T_base_part, float)  # the joints are for it
     if robot is not None and not np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
         turn = np.eye(4)
         turn[:3, :3] = robot.T_base_part[:3, :3]
@@ -170,7 +171,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         part = replace(part, vertices=np.ascontiguousarray(transform(part.vertices, turn)))
         moved = np.eye(4)
         moved[:3, 3] = robot.T_base_part[:3, 3]
-        placement, robot = robot.T_base_part, robot.placed_at(moved)
+        robot = robot.placed_at(moved)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
     options = dict(candidate_options or {})
@@ -323,7 +324,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     if turn is not None:
         for q in poses:
             q.T_part_scanner = turn.T @ np.asarray(q.T_part_scanner, float)
-        solver["part_in_base"] = np.asarray(placement).tolist()
+    if placement is not None:
+        solver["part_in_base"] = placement.tolist()
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
 
