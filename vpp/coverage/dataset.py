@@ -115,18 +115,13 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
     part = _part(str(part_path), edge_length)
-    folder = Path(out) / part.name.replace(" ", "_").replace("/", "_")
-    folder.mkdir(parents=True, exist_ok=True)
-    part.save_ply(folder / "mesh.ply")
+    folder = _part_folder(Path(out), part)
     done, start = [], time.perf_counter()
     for i, rec in enumerate(recordings, 1):
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
         if not target.exists():
-            data = scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)})
-            tmp = str(target) + ".partial.npz"
-            np.savez_compressed(tmp, **data)
-            os.replace(tmp, target)
+            _save_scan(scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)}), target)
         done.append(str(target))
         say(f"[{i}/{len(recordings)}] {name} ({(time.perf_counter() - start) / i:.1f} s per recording)")
     return done
@@ -162,10 +157,23 @@ def _run(task: ScanTask) -> str:
     part = _part(task.part_path, task.edge_length)
     scanner = Scanner.from_dict(task.scanner)
     data = make_scan(part, scanner, ScanConfig(task.T, task.exposure_us), task.seed, task.scale, task.setup_seed)
-    tmp = task.path + ".partial.npz"
-    np.savez_compressed(tmp, **data)
-    os.replace(tmp, task.path)
+    _save_scan(data, task.path)
     return task.path
+
+
+def _save_scan(data: dict, path: str | Path) -> None:
+    """One scan file, written whole: a temporary name, then renamed (a re-run skips it)."""
+    tmp = str(path) + ".partial.npz"
+    np.savez_compressed(tmp, **data)
+    os.replace(tmp, path)
+
+
+def _part_folder(out: Path, part: Part) -> Path:
+    """``<out>/<part name>/`` with the part's mesh.ply, the folder of its scan files."""
+    folder = Path(out) / part.name.replace(" ", "_").replace("/", "_")
+    folder.mkdir(parents=True, exist_ok=True)
+    part.save_ply(folder / "mesh.ply")
+    return folder
 
 
 def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | None = None, n_poses: int = 24,
@@ -202,10 +210,8 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
     tasks = []
     for path in parts:
         part = _part(str(path), edge_length)
-        name = part.name.replace(" ", "_").replace("/", "_")
-        folder = out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        part.save_ply(folder / "mesh.ply")
+        folder = _part_folder(out, part)
+        name = folder.name
         setup = scan_seed(seed, name, -1, -1) if one_setup else None
         for k, T in enumerate(acquisition_poses(part, scanner, n_poses)):
             for e, exp in enumerate(exposures_us):
