@@ -159,6 +159,27 @@ def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, m
     assert robust.default_cache_dir() == tmp_path / "xdg" / "vpp"
 
 
+def test_cache_code_key_ignores_comments_and_docstrings_not_code(tmp_path):
+    """The what-if cache's code key: a reworded comment or docstring keeps it, a changed constant
+    or statement does not (each would otherwise throw away hours of what-if scans or keep stale ones)."""
+    from vpp.planning.robust import _code_text
+
+    def text(src):
+        f = tmp_path / "m.py"
+        f.write_text(src)
+        return _code_text(f)
+
+    base = text('"""Module."""\nX = 1  # mm\n\ndef f(a):\n    """Doc."""\n    return a * X\n')
+    assert text('"""Other words."""\nX = 1  # metres, say\n\ndef f(a):\n    """More."""\n    return a * X\n') == base
+    assert text('X = 1\n\ndef f(a):\n    return a * X\n') == base
+    assert text('"""Module."""\nX = 2  # mm\n\ndef f(a):\n    """Doc."""\n    return a * X\n') != base
+    assert text('"""Module."""\nX = 1\n\ndef f(a):\n    """Doc."""\n    return a + X\n') != base
+    assert text('"""Module."""\nX = 1\n\ndef f(a):\n    """Doc."""\n    return "Doc."\n') != base
+    j = tmp_path / "t.json"
+    j.write_text('{"a": 1}')
+    assert _code_text(j) == b'{"a": 1}'
+
+
 def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     import json
 

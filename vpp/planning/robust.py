@@ -37,6 +37,7 @@ on each face. ``views`` × K twin scans of all a view's exposures, one ICP regis
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import os
@@ -110,14 +111,31 @@ def default_cache_dir() -> Path:
 
 def _code_hash() -> str:
     """The source of everything a what-if scan's result depends on: a change to the twin, the
-    decoding or the labelling invalidates the cache by itself."""
+    decoding or the labelling invalidates the cache by itself. Python files count by their syntax
+    tree without docstrings (:func:`_code_text`), so an edited comment or docstring keeps the
+    cache, and any change to the code itself does not."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for f in sorted((root / "simulation").rglob("*")) + [root / "coverage" / n for n in
                                                         ("label.py", "register.py", "visibility.py")] + [Path(__file__)]:
         if f.is_file() and f.suffix in (".py", ".json"):
-            h.update(f.relative_to(root).as_posix().encode() + f.read_bytes())
+            h.update(f.relative_to(root).as_posix().encode() + _code_text(f))
     return h.hexdigest()[:16]
+
+
+def _code_text(path: Path) -> bytes:
+    """A Python file's syntax tree less its docstrings (comments never reach the tree), as text;
+    any other file's bytes."""
+    if path.suffix != ".py":
+        return path.read_bytes()
+    tree = ast.parse(path.read_bytes())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree).encode()
 
 
 class WhatIfCache:
