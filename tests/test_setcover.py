@@ -332,3 +332,60 @@ def test_one_robot_pose_at_two_exposures_replaces_two_poses():
     A2, members, cost = exposure_sets(A, cands, 2, np.log([250.0, 2000.0, 250.0, 2000.0]))
     res = solve(A2, areas, groups, cost=cost)
     assert [members[j] for j in res.chosen] == [(2,)]
+
+
+def test_a_views_smaller_exposure_sets_are_dominated_by_its_largest():
+    from vpp.planning.matrix import dominated_sets, exposure_sets
+
+    cands = _cands([(250.0, 500.0, 1000.0, 2000.0), (400.0,)])
+    A = sp.csr_matrix(np.eye(5, dtype=bool))
+    _, m2, _ = exposure_sets(A, cands, 2)
+    d = dominated_sets(m2, cands, 2)
+    # 4 singles of view 0 (each in 3 of its pairs) dominated; the pairs and view 1's lone exposure not
+    assert d.tolist() == [True] * 4 + [False] + [False] * 6
+    assert dominated_sets(m2, cands, 2, redundancy=3).tolist() == d.tolist()
+    assert not dominated_sets(m2, cands, 2, redundancy=4).any()  # 3 pairs cannot stand for 4 poses
+    _, m4, _ = exposure_sets(A, cands, 4)
+    d4 = dominated_sets(m4, cands, 4)
+    assert [m for m, x in zip(m4, d4) if not x] == [(4,), (0, 1, 2, 3)]  # the view's four exposures at once
+    assert not dominated_sets(m4, cands, 4, redundancy=2).any()
+    # the tie-break still reaches a row not searched: one exposure covers the face, so it is taken alone
+    cover = sp.csr_matrix(np.array([[1, 1, 0, 0, 0], [1, 1, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 0, 0, 0],
+                                    [0, 0, 0, 0, 0]], bool))
+    A4, m4, cost = exposure_sets(cover, cands, 4, np.log([c.exposure_us for c in cands]))
+    res = solve(A4, np.ones(5), [(np.array([0, 1]), 1.0)], cost=cost, search=~dominated_sets(m4, cands, 4))
+    assert [m4[j] for j in res.chosen] == [(0,)] and res.status == "optimal"
+
+
+@pytest.mark.parametrize("seed", range(25))
+def test_searching_the_largest_exposure_sets_only_keeps_the_optimum(seed):
+    """Random views of 2–4 exposures: the cover searched over each view's largest sets (the others
+    only for the cost swaps) has brute force's pose count, and meets every group."""
+    from vpp.planning.matrix import dominated_sets, exposure_sets
+
+    rng = np.random.default_rng(seed)
+    n_views, per_pose = int(rng.integers(2, 5)), int(rng.integers(2, 4))
+    cands = _cands([tuple(float(e) for e in rng.choice([250, 500, 1000, 2000], int(rng.integers(2, 5)), replace=False))
+                    for _ in range(n_views)])
+    A, areas, groups = random_instance(rng, n_c=len(cands))
+    A_all, members, cost = exposure_sets(sp.csr_matrix(A), cands, per_pose, np.log([c.exposure_us for c in cands]))
+    search = ~dominated_sets(members, cands, per_pose)
+    assert search.sum() < len(members)
+    res = solve(A_all, areas, groups, cost=cost, search=search)
+    ref = brute_force(A_all, areas, groups)
+    assert ref is not None and len(res.chosen) == len(ref) and res.feasible
+    assert satisfied(A_all.toarray(), areas, groups, res.chosen, res.unmet)
+    assert len(solve(A_all, areas, groups, cost=cost).chosen) == len(res.chosen)
+
+
+def test_two_sets_of_one_view_merge_into_their_union_where_it_is_a_row():
+    from vpp.planning.matrix import exposure_sets
+    from vpp.planning.plan import _merge_view_sets
+
+    cands = _cands([(250.0, 500.0, 1000.0), (400.0,)])
+    _, members, _ = exposure_sets(sp.csr_matrix(np.eye(4, dtype=bool)), cands, 2)
+    row = {m: r for r, m in enumerate(members)}
+    # view 0's 250 µs single and 500 µs single → their pair; view 1 kept in its place
+    assert [members[r] for r in _merge_view_sets([row[(0,)], row[(3,)], row[(1,)]], members, cands)] == [(0, 1), (3,)]
+    # a pair and the third single would be three exposures: no such row, both kept
+    assert _merge_view_sets([row[(0, 1)], row[(2,)]], members, cands) == [row[(0, 1)], row[(2,)]]

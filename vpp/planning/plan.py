@@ -45,7 +45,7 @@ import numpy as np
 
 from vpp.planning import SIMULATED_SCALE
 from vpp.planning.candidates import Candidate, generate_candidates
-from vpp.planning.matrix import coverage_matrix, exposure_sets, face_coverage
+from vpp.planning.matrix import coverage_matrix, dominated_sets, exposure_sets, face_coverage
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 
@@ -219,12 +219,17 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
         cost_opt = cost[rows]
+        search = None
         if exposures_per_pose > 1 and coverage != "fov":
             A_opt, sets, cost_opt = exposure_sets(A_opt, [cands[i] for i in rows], exposures_per_pose, cost_opt)
             members = [tuple(int(rows[m]) for m in mem) for mem in sets]
+            # a view's smaller sets inside its largest ones: not searched, only swapped to when cheaper
+            search = ~dominated_sets(sets, [cands[i] for i in rows], exposures_per_pose, redundancy)
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
-                    time_limit=time_limit_s, redundancy=redundancy)
+                    time_limit=time_limit_s, redundancy=redundancy, search=search)
         chosen = list(res.chosen)
+        if search is not None:
+            chosen = _merge_view_sets(chosen, members, cands)
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
             # (greedy on the optimum's own poses), in their scanning order; under --robust, first
@@ -363,6 +368,26 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
     req = np.array([r for _, r in groups])
     met = np.array([bool(np.all(group_coverage(M, areas, groups, sel, redundancy) >= req - 1e-9)) for M in S])
     return {"met": int(met.sum()), "setups": int(m), "share": float(met.mean()), "setup_seeds": seeds}
+
+
+def _merge_view_sets(chosen: list[int], members: list[tuple[int, ...]], cands) -> list[int]:
+    """Two chosen exposure sets of one view (a pair and a single, say) replaced by the set of their
+    union where that set is a row (its size within ``--exposures-per-pose``): the same scans, one
+    element of the cover fewer; in the scanning order at the first one's place."""
+    row_of = {frozenset(m): r for r, m in enumerate(members)}
+    out: list[int] = []
+    at: dict[int, int] = {}                                  # view → position in out
+    for j in chosen:
+        view = cands[members[j][0]].view
+        if view in at:
+            union = frozenset(members[out[at[view]]]) | frozenset(members[j])
+            if union in row_of:
+                out[at[view]] = row_of[union]
+                continue
+        else:
+            at[view] = len(out)
+        out.append(j)
+    return out
 
 
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,

@@ -382,7 +382,8 @@ def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: 
 
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
-          merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True) -> CoverResult:
+          merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True,
+          search=None) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -398,7 +399,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         redundancy: poses that must cover each counted triangle (see the module docstring).
         use_core: solve models of more than :data:`CORE_MIN_ELEMENTS` elements on a core of the
             candidates (module docstring); False: always the whole model.
+        search: optional (n_candidates,) bool, the candidates the search chooses from; every
+            other one must be *dominated* (see :func:`vpp.planning.matrix.dominated_sets`: a
+            plan that takes it could take at least ``redundancy`` searched candidates covering
+            all it covers instead), so the optimum, the bound and the status hold for all
+            candidates. The others are still used by the cost tie-break (a chosen candidate
+            swapped for a cheaper one that keeps every requirement met).
     """
+    if search is not None and not np.all(search):
+        return _solve_searched(A, areas, groups, cost, positions, time_limit, merge, mip_rel_gap, redundancy,
+                               use_core, np.asarray(search, bool))
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
     model = _reduce(A, areas, groups, merge, redundancy)
@@ -489,6 +499,32 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             return finish(x_chosen, "time_limit", bound)
     # nothing better in time (or one that fails the exact check, which would be a numerical slip)
     return finish(best, best_status, bound)
+
+
+def _solve_searched(A, areas, groups, cost, positions, time_limit, merge, mip_rel_gap, redundancy, use_core,
+                    search: np.ndarray) -> CoverResult:
+    """:func:`solve` with ``search``: solved among the searched candidates, then the tie-break
+    swaps over all of them."""
+    t0 = time.perf_counter()
+    A, areas, groups, cost = _check(A, areas, groups, cost)
+    if search.shape != (A.shape[0],):
+        raise ValueError(f"set cover: search must have shape ({A.shape[0]},), got {search.shape}")
+    idx = np.flatnonzero(search)
+    sub = solve(A[idx], areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
+                merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core)
+    chosen = [int(idx[j]) for j in sub.chosen]
+    model = _reduce(A, areas, groups, merge, redundancy)
+    n_c = A.shape[0]
+    w = np.zeros(n_c) if cost is None or cost.max() == 0 else cost / cost.max() * TIE_BREAK_TOTAL / n_c
+    c_x = 1.0 + w
+    chosen = sorted(_cheaper_swaps(model, chosen, c_x))
+    if positions is not None:
+        chosen = scan_order(chosen, positions)
+    obj = float(c_x[chosen].sum())
+    gap = 0.0 if sub.status in ("optimal", "empty") or obj == 0 else max(0.0, (obj - sub.bound) / obj)
+    return CoverResult(chosen, sub.status, obj, sub.bound, gap, time.perf_counter() - t0, sub.greedy_size,
+                       _feasible(model, _covered_by(model, chosen)), model.unmet,
+                       group_coverage(A, areas, groups, chosen, redundancy), sub.n_elements)
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
