@@ -49,8 +49,8 @@ solved on a *core* of the candidates, as large set-covering codes do: the greedy
 elements merge by their coverage over the core alone, so the model shrinks by orders of
 magnitude. The core's plan is feasible for the whole problem (its coverage is checked on all
 elements), at most the greedy size, and optimal among the core (``core_optimal``). On models of
-at most :data:`CORE_MIN_ELEMENTS` elements the whole model is then searched for a plan with
-fewer poses than that; above it (simulated matrices: noisy coverage edges leave 33k elements on
+at most :data:`CORE_MIN_ELEMENTS` elements, or of at most :data:`WHOLE_MAX_CANDIDATES`
+candidates, the whole model is then searched for a plan with fewer poses than that; above it (simulated matrices: noisy coverage edges leave 33k elements on
 the Pocket example, 134k on a 158k-triangle ROI, on which HiGHS finds neither a plan nor a bound
 in a minute) the core's plan is the answer. The bound reported is then the area bound of the
 whole problem (HiGHS's holds for the core only); a plan that meets it is ``optimal``.
@@ -102,6 +102,10 @@ CORE_MIN_ELEMENTS = 25_000
 #: Merged elements above which the core is solved first, its plan the whole model's incumbent.
 CORE_FIRST_ELEMENTS = 5_000
 CORE_PER_STEP = 8
+#: Candidates up to which the whole model is searched after the core however many elements it has:
+#: few binary variables branch little. Measured: the stair's robust instance (24 what-if setups,
+#: 24 views at their four exposures, 107 515 elements) is proved optimal in 9 s.
+WHOLE_MAX_CANDIDATES = 64
 
 
 @dataclass(frozen=True)
@@ -451,7 +455,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             best, best_status = chosen, core_status
         if len(best) <= area_bound:
             return finish(best, "optimal", area_bound)
-        if model.B.shape[1] > CORE_MIN_ELEMENTS:
+        if model.B.shape[1] > CORE_MIN_ELEMENTS and n_c > WHOLE_MAX_CANDIDATES:
             return finish(best, best_status, area_bound)
 
     # the whole model: only plans with fewer poses than the best so far are searched
