@@ -232,6 +232,7 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
 
     monkeypatch.setattr(S, "CORE_FIRST_ELEMENTS", 0)
     monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)      # the core's plan is the answer
+    monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)   # however few the candidates
     monkeypatch.setattr(S, "CORE_PER_STEP", 2)
     used_core = 0
     for trial in range(30):
@@ -246,6 +247,12 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
         used_core += r.status == "core_optimal"
     assert used_core > 0                     # the core path ran (and did not meet the bound)
     # core first, then the whole model below the core's plan: optimal again
+    monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 64)  # few candidates: the whole model after all
+    for trial in range(15):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
+        r = solve(A, areas, groups, time_limit=10)
+        assert len(r.chosen) == len(brute_force(A, areas, groups)) and r.status in ("optimal", "empty"), trial
+    monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)
     monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 10 ** 9)
     for trial in range(15):
         A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
