@@ -372,6 +372,13 @@ def scan_order(chosen, positions: np.ndarray) -> list[int]:
 
 # --- exact ------------------------------------------------------------------------------------
 
+def _objective_weights(cost: np.ndarray | None, n_c: int) -> np.ndarray:
+    """(n_c,) each candidate's weight in the objective: 1 (a pose) plus its tie-break cost, scaled so
+    that all of them together weigh :data:`TIE_BREAK_TOTAL`, under one pose."""
+    w = np.zeros(n_c) if cost is None or cost.max() == 0 else cost / cost.max() * TIE_BREAK_TOTAL / n_c
+    return 1.0 + w
+
+
 def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: int) -> np.ndarray:
     """``cand`` less candidates whose coverage rows repeat another's: of each set of identical rows
     the ``copies`` cheapest are kept (one is enough for a plain cover, k for redundancy k), which
@@ -417,8 +424,7 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     A, areas, groups, cost = _check(A, areas, groups, cost)
     model = _reduce(A, areas, groups, merge, redundancy)
     n_c = A.shape[0]
-    w = np.zeros(n_c) if cost is None or cost.max() == 0 else cost / cost.max() * TIE_BREAK_TOTAL / n_c
-    c_x = 1.0 + w
+    c_x = _objective_weights(cost, n_c)
 
     def finish(chosen, status, bound):
         chosen = sorted(int(j) for j in chosen)
@@ -519,8 +525,7 @@ def _solve_searched(A, areas, groups, cost, positions, time_limit, merge, mip_re
     chosen = [int(idx[j]) for j in sub.chosen]
     model = _reduce(A, areas, groups, merge, redundancy)
     n_c = A.shape[0]
-    w = np.zeros(n_c) if cost is None or cost.max() == 0 else cost / cost.max() * TIE_BREAK_TOTAL / n_c
-    c_x = 1.0 + w
+    c_x = _objective_weights(cost, n_c)
     chosen = sorted(_cheaper_swaps(model, chosen, c_x))
     if positions is not None:
         chosen = scan_order(chosen, positions)
