@@ -154,7 +154,7 @@ def dominated_sets(members: list[tuple[int, ...]], candidates: list[Candidate], 
     from math import comb
 
     n_exp: dict[int, int] = {}
-    for i, c in enumerate(candidates):
+    for c in candidates:
         n_exp[c.view] = n_exp.get(c.view, 0) + 1
     out = np.zeros(len(members), bool)
     for r, mem in enumerate(members):

@@ -417,9 +417,6 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             candidates. The others are still used by the cost tie-break (a chosen candidate
             swapped for a cheaper one that keeps every requirement met).
     """
-    if search is not None and not np.all(search):
-        return _solve_searched(A, areas, groups, cost, positions, time_limit, merge, mip_rel_gap, redundancy,
-                               use_core, np.asarray(search, bool))
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
     model = _reduce(A, areas, groups, merge, redundancy)
@@ -437,6 +434,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         return CoverResult(chosen, status, obj, float(bound), gap, time.perf_counter() - t0,
                            greedy_len, feasible, model.unmet, cov, model.B.shape[1])
 
+    if search is not None and not np.all(search):
+        # solved among the searched candidates, then the tie-break swaps over all of them
+        search = np.asarray(search, bool)
+        if search.shape != (n_c,):
+            raise ValueError(f"set cover: search must have shape ({n_c},), got {search.shape}")
+        idx = np.flatnonzero(search)
+        sub = solve(A[idx], areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
+                    merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core)
+        greedy_len = sub.greedy_size
+        return finish(_cheaper_swaps(model, [int(idx[j]) for j in sub.chosen], c_x), sub.status, sub.bound)
     if not model.active.any():
         greedy_len = 0
         return finish([], "empty", 0.0)
@@ -509,31 +516,6 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             return finish(x_chosen, "time_limit", bound)
     # nothing better in time (or one that fails the exact check, which would be a numerical slip)
     return finish(best, best_status, bound)
-
-
-def _solve_searched(A, areas, groups, cost, positions, time_limit, merge, mip_rel_gap, redundancy, use_core,
-                    search: np.ndarray) -> CoverResult:
-    """:func:`solve` with ``search``: solved among the searched candidates, then the tie-break
-    swaps over all of them."""
-    t0 = time.perf_counter()
-    A, areas, groups, cost = _check(A, areas, groups, cost)
-    if search.shape != (A.shape[0],):
-        raise ValueError(f"set cover: search must have shape ({A.shape[0]},), got {search.shape}")
-    idx = np.flatnonzero(search)
-    sub = solve(A[idx], areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
-                merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core)
-    chosen = [int(idx[j]) for j in sub.chosen]
-    model = _reduce(A, areas, groups, merge, redundancy)
-    n_c = A.shape[0]
-    c_x = _objective_weights(cost, n_c)
-    chosen = sorted(_cheaper_swaps(model, chosen, c_x))
-    if positions is not None:
-        chosen = scan_order(chosen, positions)
-    obj = float(c_x[chosen].sum())
-    gap = 0.0 if sub.status in ("optimal", "empty") or obj == 0 else max(0.0, (obj - sub.bound) / obj)
-    return CoverResult(chosen, sub.status, obj, sub.bound, gap, time.perf_counter() - t0, sub.greedy_size,
-                       _feasible(model, _covered_by(model, chosen)), model.unmet,
-                       group_coverage(A, areas, groups, chosen, redundancy), sub.n_elements)
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
