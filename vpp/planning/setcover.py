@@ -50,9 +50,10 @@ elements merge by their coverage over the core alone, so the model shrinks by or
 magnitude. The core's plan is feasible for the whole problem (its coverage is checked on all
 elements), at most the greedy size, and optimal among the core (``core_optimal``). On models of
 at most :data:`CORE_MIN_ELEMENTS` elements, or of at most :data:`WHOLE_MAX_CANDIDATES`
-candidates, the whole model is then searched for a plan with fewer poses than that; above it (simulated matrices: noisy coverage edges leave 33k elements on
-the Pocket example, 134k on a 158k-triangle ROI, on which HiGHS finds neither a plan nor a bound
-in a minute) the core's plan is the answer. The bound reported is then the area bound of the
+candidates, the whole model is then searched for a plan with fewer poses than that; above both
+(simulated matrices: noisy coverage edges leave 33k elements on the Pocket example, 134k on a
+158k-triangle ROI, on which HiGHS finds neither a plan nor a bound in a minute) the core's plan
+is the answer. The bound reported is then the area bound of the
 whole problem (HiGHS's holds for the core only); a plan that meets it is ``optimal``.
 
 **Searching below the incumbent.** The whole model's ILP carries the cut Σ x_j ≤ (best plan
@@ -104,7 +105,8 @@ CORE_FIRST_ELEMENTS = 5_000
 CORE_PER_STEP = 8
 #: Candidates up to which the whole model is searched after the core however many elements it has:
 #: few binary variables branch little. Measured: the stair's robust instance (24 what-if setups,
-#: 24 views at their four exposures, 107 515 elements) is proved optimal in 9 s.
+#: 24 views at their four exposures, 107 515 elements): the whole model proved optimal in 9 s,
+#: 29 s for the whole solve beside a benchmark job.
 WHOLE_MAX_CANDIDATES = 64
 
 
