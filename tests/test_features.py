@@ -77,3 +77,32 @@ def test_several_exposures_from_one_trace_equal_separate_features():
         assert d.max() <= 1.0 and (d > 0).mean() < 1e-3, e
         assert_close(f.values[:, :21], one.values[:, :21], atol=1e-12)
     assert np.abs(many[1].values[:, 21:47] - many[0].values[:, 21:47]).mean() > 1.0
+
+
+def test_predicting_several_exposures_at_once_equals_one_pass_each():
+    """predict_exposures bins the exposures once and runs them through the network as feature
+    sets on shared sites: the same probabilities as voxelising and running each exposure alone."""
+    import torch
+
+    from vpp.coverage.features import features_exposures
+    from vpp.coverage.predict import _load, predict_exposures
+    from vpp.coverage.sparse import SparseTensor
+    from vpp.coverage.train import GROUPS
+    from vpp.coverage.voxels import voxelize
+
+    part, scanner, cfg = _setup()
+    ck = _load(None)                                                    # the shipped model
+    exps = [cfg.exposure_us, 4.0 * cfg.exposure_us, 0.25 * cfg.exposure_us]
+    got = predict_exposures(part, scanner, cfg, exps, ck, seed=3)
+    vs, group = ck.meta.get("voxel_size", 0.28), ck.meta.get("group", 5)
+    probs = []
+    for f, (vis, prob, cov) in zip(features_exposures(part, scanner, cfg, exps, seed=3), got):
+        v = voxelize(f.values[:, :3], f.values, None, vs)
+        x = SparseTensor.from_batch([v.coords], [ck.normalizer.transform(v.features)[:, GROUPS[group]]])
+        with torch.no_grad():
+            p = torch.softmax(ck.model(x), dim=1)[:, 1].numpy()[v.tri_to_voxel]
+        assert np.array_equal(np.flatnonzero(vis), f.triangles)
+        assert_close(prob[f.triangles], p, atol=1e-5, what="shared pass vs one pass")
+        assert not prob[~vis].any() and np.array_equal(cov, prob >= ck.meta.get("threshold", 0.5))
+        probs.append(p)
+    assert np.abs(probs[1] - probs[2]).max() > 0.05                      # exposures do differ

@@ -89,6 +89,33 @@ def test_batching_equals_one_by_one_in_eval_mode(kind):
     assert_close(batched.numpy(), alone.numpy(), atol=1e-10, what="batched vs one by one")
 
 
+@pytest.mark.parametrize("kind", ["scpnet", "unet_coords"])
+def test_feature_sets_on_shared_sites_equal_a_batch_of_copies(kind):
+    """(M, E, C) features (one pose at E exposures) = E samples with the same coordinates, in
+    eval mode and in training mode (batch statistics over every site of every set), gradients too."""
+    torch.manual_seed(5)
+    config = {"type": kind, "m": 4, "depth": 4, **({"in_channels": 6} if kind == "scpnet" else {})}
+    coords, _, _ = _shell(8.0, [11, 11, 11], 6, 1)
+    f = torch.as_tensor(np.random.default_rng(4).random((len(coords), 3, 6)))          # E = 3
+    c4 = torch.cat([torch.zeros((len(coords), 1), dtype=torch.long), torch.as_tensor(coords)], 1)
+    for train in (True, False):
+        model = build_model(config).double()
+        model.train(train)
+        shared = SparseTensor(c4, f.clone().requires_grad_(True))
+        copies = SparseTensor.from_batch([coords] * 3, [f[:, k] for k in range(3)], dtype=torch.float64)
+        copies.feats.requires_grad_(True)
+        a = model(shared)
+        b = model(copies)
+        assert a.shape == (len(coords), 3, 2)
+        assert_close(a.transpose(0, 1).reshape(-1, 2).detach().numpy(), b.detach().numpy(), atol=1e-10,
+                     what=f"shared sites vs copies (train={train})")
+        if train and kind == "scpnet":      # the coordinates-only baseline ignores the features
+            (a[..., 1] ** 2).sum().backward()
+            (b[:, 1] ** 2).sum().backward()
+            gb = copies.feats.grad.reshape(3, len(coords), 6).transpose(0, 1)
+            assert_close(shared.feats.grad.numpy(), gb.numpy(), atol=1e-9, what="input gradients")
+
+
 def test_unet_coords_reads_only_normalised_coordinates():
     torch.manual_seed(0)
     model = UNetCoords(m=4, depth=3).eval()

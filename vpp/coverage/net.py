@@ -72,7 +72,7 @@ class ChannelAttention(nn.Module):
     def forward(self, x: SparseTensor) -> SparseTensor:
         f = x.feats
         r = f + torch.sigmoid(self.mlp(f)) * f
-        return self.fuse(x.replace(torch.cat([f, r], 1)))
+        return self.fuse(x.replace(torch.cat([f, r], -1)))
 
 
 class Down(nn.Module):
@@ -113,7 +113,8 @@ def coord_features(coords: torch.Tensor, dtype=torch.float32) -> torch.Tensor:
 class SparseUNet(nn.Module):
     """Sparse U-Net backbone; ``attention`` adds channel attention at every level (3DSCP-Net).
 
-    ``forward(x) -> (M, num_classes)`` logits, one row per site of ``x``, in ``x``'s row order.
+    ``forward(x) -> (M, num_classes)`` logits, one row per site of ``x``, in ``x``'s row order
+    ((M, E, num_classes) for E feature sets on the same sites).
     """
 
     def __init__(self, in_channels: int, m: int, depth: int, num_classes: int, attention: bool,
@@ -138,8 +139,8 @@ class SparseUNet(nn.Module):
 
     def inputs(self, x: SparseTensor) -> SparseTensor:
         """The features the network reads (hook for the coordinates-only baseline)."""
-        if x.feats.shape[1] != self.in_channels:
-            raise ValueError(f"expected {self.in_channels} input channels, got {x.feats.shape[1]}")
+        if x.feats.shape[-1] != self.in_channels:
+            raise ValueError(f"expected {self.in_channels} input channels, got {x.feats.shape[-1]}")
         return x
 
     def forward(self, x: SparseTensor) -> torch.Tensor:
@@ -175,7 +176,8 @@ class UNetCoords(SparseUNet):
                        "reps": reps}
 
     def inputs(self, x: SparseTensor) -> SparseTensor:
-        return x.replace(coord_features(x.coords, self.head.weight.dtype))
+        c = coord_features(x.coords, self.head.weight.dtype)
+        return x.replace(c if x.feats.ndim == 2 else c[:, None, :].expand(-1, x.feats.shape[1], -1))
 
 
 MODELS = {"scpnet": ScpNet, "unet_coords": UNetCoords}

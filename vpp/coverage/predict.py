@@ -47,31 +47,45 @@ def predict(part, scanner, config, checkpoint, seed: int = 0):
 
 def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int = 0):
     """:func:`predict` of one pose at each of ``exposures_us``; the pose is traced once
-    (:func:`vpp.coverage.features.features_exposures`) and the voxel grid built once."""
+    (:func:`vpp.coverage.features.features_exposures`), and the exposures share one voxel grid and
+    one network pass (E feature sets on the same sites, :class:`vpp.coverage.sparse.SparseTensor`):
+    the same probabilities as one pass per exposure, up to float rounding."""
+    from vpp.coverage.features import features_exposures
+
+    return predict_features(features_exposures(part, scanner, config, exposures_us, seed=seed), checkpoint,
+                            part.n_triangles)
+
+
+def predict_features(fs, checkpoint, n_triangles: int):
+    """:func:`predict_exposures` from the features of one pose at its exposures (a list of
+    :class:`vpp.coverage.features.Features` with the same triangles)."""
     import torch
 
-    from vpp.coverage.features import features_exposures
     from vpp.coverage.sparse import SparseTensor
     from vpp.coverage.train import GROUPS
     from vpp.coverage.voxels import voxelize
 
-    fs = features_exposures(part, scanner, config, exposures_us, seed=seed)
-    out = []
-    for f in fs:
-        visible = np.zeros(part.n_triangles, bool)
-        visible[f.triangles] = True
-        prob = np.zeros(part.n_triangles)
-        if len(f.triangles):
-            vs = checkpoint.meta.get("voxel_size", 0.28)
-            group = checkpoint.meta.get("group", 5)
-            v = voxelize(f.values[:, :3], f.values, None, vs)
-            x = SparseTensor.from_batch([v.coords], [checkpoint.normalizer.transform(v.features)[:, GROUPS[group]]])
-            checkpoint.model.eval()
-            with torch.no_grad():
-                p = torch.softmax(checkpoint.model(x), dim=1)[:, 1].numpy()
-            prob[f.triangles] = p[v.tri_to_voxel]
-        out.append((visible, prob, prob >= float(checkpoint.meta.get("threshold", 0.5))))
-    return out
+    visible = np.zeros(n_triangles, bool)
+    tri = fs[0].triangles if fs else np.zeros(0, np.int64)
+    visible[tri] = True
+    prob = np.zeros((len(fs), n_triangles))
+    if len(tri):
+        vs = checkpoint.meta.get("voxel_size", 0.28)
+        group = checkpoint.meta.get("group", 5)
+        e, f = len(fs), fs[0].values.shape[1]
+        # the exposures' features side by side: voxel means per exposure from one binning
+        v = voxelize(fs[0].values[:, :3], np.concatenate([x.values for x in fs], axis=1), None, vs)
+        means = v.features.reshape(len(v.coords), e, f)
+        feats = np.stack([checkpoint.normalizer.transform(means[:, k])[:, GROUPS[group]] for k in range(e)], 1)
+        x = SparseTensor(torch.cat([torch.zeros((len(v.coords), 1), dtype=torch.long),
+                                    torch.as_tensor(v.coords, dtype=torch.long)], 1),
+                         torch.as_tensor(feats, dtype=torch.float32))
+        checkpoint.model.eval()
+        with torch.no_grad():
+            p = torch.softmax(checkpoint.model(x), dim=-1)[..., 1].numpy()      # (V, E)
+        prob[:, tri] = p[v.tri_to_voxel].T
+    threshold = float(checkpoint.meta.get("threshold", 0.5))
+    return [(visible.copy(), prob[k], prob[k] >= threshold) for k in range(len(fs))]
 
 
 def load_predictor(path=None, seed: int = 0):

@@ -101,9 +101,11 @@ def kernel_offsets(k: int, centred: bool, device=None) -> torch.Tensor:
 class SparseTensor:
     """Active voxels of a batch and their features.
 
-    ``coords`` (M, 4) int64 ``(batch, x, y, z)``, unique rows; ``feats`` (M, C); ``stride`` the
-    tensor stride relative to the input level (1, 2, 4, …), a key of the map cache; ``cache`` the
-    kernel-map dictionary shared by every tensor derived from the same input.
+    ``coords`` (M, 4) int64 ``(batch, x, y, z)``, unique rows; ``feats`` (M, C), or (M, E, C) for
+    E feature sets on the same sites (one pose at E exposures: a batch of E samples with equal
+    coordinates, whose kernel maps are found once and whose GEMMs are E times taller); ``stride``
+    the tensor stride relative to the input level (1, 2, 4, …), a key of the map cache; ``cache``
+    the kernel-map dictionary shared by every tensor derived from the same input.
     """
 
     coords: torch.Tensor
@@ -114,8 +116,8 @@ class SparseTensor:
     def __post_init__(self):
         if self.coords.ndim != 2 or self.coords.shape[1] != 4:
             raise ValueError(f"coords need to be of shape (M, 4), got {tuple(self.coords.shape)}")
-        if self.feats.ndim != 2 or self.feats.shape[0] != self.coords.shape[0]:
-            raise ValueError(f"feats need to be of shape (M, C) with M = {self.coords.shape[0]}, "
+        if self.feats.ndim not in (2, 3) or self.feats.shape[0] != self.coords.shape[0]:
+            raise ValueError(f"feats need to be of shape (M, C) or (M, E, C) with M = {self.coords.shape[0]}, "
                              f"got {tuple(self.feats.shape)}")
         if self.coords.dtype != torch.long:
             raise ValueError(f"coords need dtype int64, got {self.coords.dtype}")
@@ -149,6 +151,8 @@ class SparseTensor:
 
     def to_dense(self, shape: tuple | None = None) -> torch.Tensor:
         """(B, C, X, Y, Z) dense grid with zeros at inactive sites (for tests and small grids)."""
+        if self.feats.ndim != 2:
+            raise ValueError("to_dense needs one feature set per site, (M, C)")
         if shape is None:
             shape = tuple(int(v) + 1 for v in self.coords.max(0).values)
         out = self.feats.new_zeros((shape[0], self.feats.shape[1]) + tuple(shape[1:]))
@@ -266,7 +270,7 @@ class SparseConv3dDown(nn.Module):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         coarse, rows = down_map(x)
-        out = x.feats.new_zeros((len(coarse), self.cout))
+        out = x.feats.new_zeros((len(coarse),) + x.feats.shape[1:-1] + (self.cout,))
         for w, (fine, cr) in zip(self.weight, rows):
             if len(fine):
                 out.index_add_(0, cr, x.feats.index_select(0, fine) @ w)
@@ -300,7 +304,7 @@ class SparseConvTranspose3dUp(nn.Module):
         coarse, rows = down_map(fine)
         if len(coarse) != len(x.coords) or x.stride != 2 * fine.stride:
             raise ValueError("the coarse tensor is not the stride-2 level of the given fine tensor")
-        out = x.feats.new_zeros((len(fine.coords), self.cout))
+        out = x.feats.new_zeros((len(fine.coords),) + x.feats.shape[1:-1] + (self.cout,))
         for w, (fr, cr) in zip(self.weight, rows):
             if len(fr):
                 out.index_add_(0, fr, x.feats.index_select(0, cr) @ w)
@@ -314,10 +318,12 @@ class SparseConvTranspose3dUp(nn.Module):
 
 
 class SparseBatchNorm(nn.BatchNorm1d):
-    """Batch normalisation over the active sites (every voxel of the batch is one sample)."""
+    """Batch normalisation over the active sites (every voxel of the batch, and of each of its
+    feature sets, is one sample)."""
 
     def forward(self, x: SparseTensor) -> SparseTensor:  # type: ignore[override]
-        return x.replace(super().forward(x.feats))
+        f = x.feats
+        return x.replace(super().forward(f.reshape(-1, f.shape[-1])).reshape(f.shape))
 
 
 class SparseReLU(nn.Module):
@@ -339,4 +345,4 @@ def cat(*xs: SparseTensor) -> SparseTensor:
     for x in xs[1:]:
         if x.coords is not xs[0].coords and not torch.equal(x.coords, xs[0].coords):
             raise ValueError("cat needs tensors on the same sites")
-    return xs[0].replace(torch.cat([x.feats for x in xs], 1))
+    return xs[0].replace(torch.cat([x.feats for x in xs], -1))
