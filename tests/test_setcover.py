@@ -367,7 +367,8 @@ def test_a_views_smaller_exposure_sets_are_dominated_by_its_largest():
 @pytest.mark.parametrize("seed", range(25))
 def test_searching_the_largest_exposure_sets_only_keeps_the_optimum(seed):
     """Random views of 2–4 exposures: the cover searched over each view's largest sets (the others
-    only for the cost swaps) has brute force's pose count, and meets every group."""
+    only for the cost swaps) has brute force's pose count, and meets every group; with one set
+    per robot pose (``exclusive``, as the planner runs it) as well as without."""
     from vpp.planning.matrix import dominated_sets, exposure_sets
 
     rng = np.random.default_rng(seed)
@@ -385,14 +386,77 @@ def test_searching_the_largest_exposure_sets_only_keeps_the_optimum(seed):
     assert len(solve(A_all, areas, groups, cost=cost).chosen) == len(res.chosen)
 
 
-def test_two_sets_of_one_view_merge_into_their_union_where_it_is_a_row():
-    from vpp.planning.matrix import exposure_sets
-    from vpp.planning.plan import _merge_view_sets
+def _views_that_need_all_their_exposures(rng):
+    """2–3 views of 3–4 exposures; a view sees each face with probability 0.7, each of its
+    exposures then a random 40 % of that face's triangles: a face often needs several exposures
+    of one view, more than two."""
+    cands = _cands([tuple(float(e) for e in rng.choice([250, 500, 1000, 2000], int(rng.integers(3, 5)),
+                                                       replace=False)) for _ in range(int(rng.integers(2, 4)))])
+    n_f, per = int(rng.integers(2, 5)), 6
+    A = np.zeros((len(cands), n_f * per), bool)
+    for j in range(len(cands)):
+        for f in range(n_f):
+            if rng.random() < 0.6:
+                A[j, f * per:(f + 1) * per] = rng.random(per) < 0.4
+    groups = [(np.arange(f * per, (f + 1) * per), float(rng.choice([0.8, 1.0]))) for f in range(n_f)]
+    return cands, sp.csr_matrix(A), np.ones(n_f * per), groups
 
-    cands = _cands([(250.0, 500.0, 1000.0), (400.0,)])
-    _, members, _ = exposure_sets(sp.csr_matrix(np.eye(4, dtype=bool)), cands, 2)
-    row = {m: r for r, m in enumerate(members)}
-    # view 0's 250 µs single and 500 µs single → their pair; view 1 kept in its place
-    assert [members[r] for r in _merge_view_sets([row[(0,)], row[(3,)], row[(1,)]], members, cands)] == [(0, 1), (3,)]
-    # a pair and the third single would be three exposures: no such row, both kept
-    assert _merge_view_sets([row[(0, 1)], row[(2,)]], members, cands) == [row[(0, 1)], row[(2,)]]
+
+def test_one_set_per_robot_pose_equals_brute_force():
+    """Random views whose faces want more exposures than a pose may take (two): with one set per
+    robot pose (``exclusive``, as the planner runs it), searched whole or over the largest sets
+    only, the plan has brute force's pose count, one set per view, and meets every group; where
+    brute force finds no such plan, the result says it is not feasible. The instances do what
+    they are for: unconstrained optima that put three or four exposures at one view, and
+    instances with no plan of one set per view."""
+    from vpp.planning.matrix import dominated_sets, exposure_sets
+
+    conflicts = infeasible = 0
+    for seed in range(60):
+        cands, A, areas, groups = _views_that_need_all_their_exposures(np.random.default_rng(2000 + seed))
+        A2, members, cost = exposure_sets(A, cands, 2, np.log([c.exposure_us for c in cands]))
+        views = np.array([cands[m[0]].view for m in members])
+        free = solve(A2, areas, groups, cost=cost)
+        conflicts += len(set(views[free.chosen])) < len(free.chosen)
+        ref = brute_force(A2, areas, groups, exclusive=views)
+        infeasible += ref is None
+        for search in (None, ~dominated_sets(members, cands, 2, exclusive=True)):
+            res = solve(A2, areas, groups, cost=cost, search=search, exclusive=views)
+            if ref is None:
+                assert not res.feasible, seed
+                continue
+            assert len(res.chosen) == len(ref) and res.feasible, seed
+            assert len(set(views[res.chosen])) == len(res.chosen), seed
+            assert satisfied(A2.toarray(), areas, groups, res.chosen, res.unmet), seed
+    assert conflicts >= 5 and infeasible >= 2, (conflicts, infeasible)
+
+
+def _three_faces_three_exposures():
+    """View 0 lights face k only at its k-th exposure (three exposures); view 1, at its one long
+    exposure, lights face 2. Faces: triangles 0–1, 2–3, 4–5, each required in full."""
+    cands = _cands([(250.0, 1000.0, 4000.0), (16000.0,)])
+    A = sp.csr_matrix(np.array([[1, 1, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0], [0, 0, 0, 0, 1, 1],
+                                [0, 0, 0, 0, 1, 1]], bool))
+    groups = [(np.array([0, 1]), 1.0), (np.array([2, 3]), 1.0), (np.array([4, 5]), 1.0)]
+    return cands, A, groups
+
+
+def test_one_set_per_robot_pose_keeps_the_exposure_cap():
+    """With two exposures per pose, the cheapest two elements are a pair and a single of view 0:
+    three exposures at one robot pose. One set per pose takes view 0's pair and view 1."""
+    from vpp.planning.matrix import dominated_sets, exposure_sets
+
+    cands, A, groups = _three_faces_three_exposures()
+    A2, members, cost = exposure_sets(A, cands, 2, np.log([c.exposure_us for c in cands]))
+    views = np.array([cands[m[0]].view for m in members])
+    free = solve(A2, np.ones(6), groups, cost=cost)
+    assert len(free.chosen) == 2 and set(views[free.chosen]) == {0}       # 3 exposures at view 0
+    for search in (None, ~dominated_sets(members, cands, 2, exclusive=True)):
+        res = solve(A2, np.ones(6), groups, cost=cost, exclusive=views, search=search)
+        assert res.feasible and res.status == "optimal" and sorted(views[res.chosen]) == [0, 1]
+        assert members[next(j for j in res.chosen if views[j] == 0)] == (0, 1)   # 250 + 1000 µs
+    # without view 1 no plan of one set per pose exists: said so, not hidden
+    A2, members, cost = exposure_sets(A[:3], cands[:3], 2, np.log([c.exposure_us for c in cands[:3]]))
+    res = solve(A2, np.ones(6), groups, cost=cost, exclusive=np.zeros(len(members), np.int64))
+    assert not res.feasible and res.status == "infeasible"
+    assert brute_force(A2, np.ones(6), groups, exclusive=np.zeros(len(members), np.int64)) is None

@@ -431,7 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-cache", action="store_true", help="scan every what-if setup afresh, keep nothing")
     p.add_argument("--exposures-per-pose", type=int, default=1, metavar="N",
                    help="let one robot pose take up to N exposures (the scanner's multiple-exposure mode; "
-                        "the plan then minimises robot poses; default 1)")
+                        "the plan then minimises robot poses; default 1: it minimises scans, and a pose "
+                        "may be scanned at two exposures as two scans)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--scale", type=float, default=SIMULATED_SCALE,
                    help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")

@@ -138,7 +138,7 @@ def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: i
 
 
 def dominated_sets(members: list[tuple[int, ...]], candidates: list[Candidate], per_pose: int,
-                   redundancy: int = 1) -> np.ndarray:
+                   redundancy: int = 1, exclusive: bool = False) -> np.ndarray:
     """(len(members),) bool: the rows of :func:`exposure_sets` that the set cover need not search.
 
     A set of a view's exposures covers a subset of what any larger set of that view containing
@@ -146,7 +146,10 @@ def dominated_sets(members: list[tuple[int, ...]], candidates: list[Candidate], 
     larger set instead, at the same pose count. A set is dominated when at least ``redundancy``
     of its view's sets of the largest size allowed (min(per_pose, the view's exposures)) contain
     it: a plan with it then has a containing set to swap it for, or k of them already, which make
-    it redundant. On the stair's 24-setup robust instance with four exposures per pose this
+    it redundant. With ``exclusive`` (one set per robot pose, ``exclusive`` of
+    :func:`vpp.planning.setcover.solve`) one containing set is enough under any redundancy: the
+    plan holds no other set of that view, and the larger set covers each element at least as
+    often. On the stair's 24-setup robust instance with four exposures per pose this
     leaves one row per view of 15 (24 of 360), and HiGHS proves the optimum on the whole model
     in 9 s where the core's search stopped one pose above it. Dominated rows stay in the matrix:
     :func:`vpp.planning.setcover.solve` may still swap a chosen set for one of them when it is
@@ -161,5 +164,6 @@ def dominated_sets(members: list[tuple[int, ...]], candidates: list[Candidate], 
         n = n_exp[candidates[mem[0]].view]
         top = min(int(per_pose), n)
         # sets of size `top` of this view that contain `mem`
-        out[r] = len(mem) < top and comb(n - len(mem), top - len(mem)) >= max(1, int(redundancy))
+        k = 1 if exclusive else max(1, int(redundancy))
+        out[r] = len(mem) < top and comb(n - len(mem), top - len(mem)) >= k
     return out

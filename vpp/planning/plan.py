@@ -11,9 +11,11 @@
    HiGHS started from a greedy solution (:mod:`vpp.planning.setcover`), bound and gap reported;
    with ``robust=K`` (``--robust K``) under K what-if setups of the part, room and optics as well
    (:mod:`vpp.planning.robust`), the worst case per face in ``solver["robust"]``; with
-   ``exposures_per_pose=N`` (``--exposures-per-pose N``) a robot pose may take up to N of its
-   exposures (the scanner's multiple-exposure mode, :func:`vpp.planning.matrix.exposure_sets`), and
-   what is minimised is the number of robot poses; the scans of one pose follow each other in
+   ``exposures_per_pose=N`` ≥ 2 (``--exposures-per-pose N``) a robot pose takes one set of up to N
+   of its exposures (the scanner's multiple-exposure mode, :func:`vpp.planning.matrix.exposure_sets`;
+   one set per pose, ``exclusive`` in the set cover), and what is minimised is the number of
+   robot poses; with N = 1 it is the number of scans (a view may still be scanned at two of its
+   exposures, two scans from one robot pose); the scans of one pose follow each other in
    ``poses``, same ``T_part_scanner``, ascending exposure;
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
    model with a robustness margin to ±1 mm pose error (:mod:`vpp.planning.refine`);
@@ -219,17 +221,17 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
         cost_opt = cost[rows]
-        search = None
+        search = exclusive = None
         if exposures_per_pose > 1 and coverage != "fov":
             A_opt, sets, cost_opt = exposure_sets(A_opt, [cands[i] for i in rows], exposures_per_pose, cost_opt)
             members = [tuple(int(rows[m]) for m in mem) for mem in sets]
-            # a view's smaller sets inside its largest ones: not searched, only swapped to when cheaper
-            search = ~dominated_sets(sets, [cands[i] for i in rows], exposures_per_pose, redundancy)
+            # one set per robot pose (at most N exposures there), so a smaller set of a view is
+            # dominated by any larger one containing it: not searched, only swapped to when cheaper
+            exclusive = np.array([cands[m[0]].view for m in members], np.int64)
+            search = ~dominated_sets(sets, [cands[i] for i in rows], exposures_per_pose, exclusive=True)
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
-                    time_limit=time_limit_s, redundancy=redundancy, search=search)
+                    time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
         chosen = list(res.chosen)
-        if search is not None:
-            chosen = _merge_view_sets(chosen, members, cands)
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
             # (greedy on the optimum's own poses), in their scanning order; under --robust, first
@@ -248,8 +250,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
-                  # a view whose exposure sets are chosen twice (a pair and a single, say) is still
-                  # one robot pose: its scans follow each other from where the robot stands
+                  # with N = 1 a view scanned at two exposures is one robot pose (two scans)
                   "redundancy": int(redundancy), "robot_poses": len({cands[members[j][0]].view for j in chosen}),
                   "exposures_per_pose": int(exposures_per_pose)}
         if robust_info is not None:
@@ -368,26 +369,6 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
     req = np.array([r for _, r in groups])
     met = np.array([bool(np.all(group_coverage(M, areas, groups, sel, redundancy) >= req - 1e-9)) for M in S])
     return {"met": int(met.sum()), "setups": int(m), "share": float(met.mean()), "setup_seeds": seeds}
-
-
-def _merge_view_sets(chosen: list[int], members: list[tuple[int, ...]], cands) -> list[int]:
-    """Two chosen exposure sets of one view (a pair and a single, say) replaced by the set of their
-    union where that set is a row (its size within ``--exposures-per-pose``): the same scans, one
-    element of the cover fewer; in the scanning order at the first one's place."""
-    row_of = {frozenset(m): r for r, m in enumerate(members)}
-    out: list[int] = []
-    at: dict[int, int] = {}                                  # view → position in out
-    for j in chosen:
-        view = cands[members[j][0]].view
-        if view in at:
-            union = frozenset(members[out[at[view]]]) | frozenset(members[j])
-            if union in row_of:
-                out[at[view]] = row_of[union]
-                continue
-        else:
-            at[view] = len(out)
-        out.append(j)
-    return out
 
 
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,

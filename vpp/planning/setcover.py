@@ -68,6 +68,12 @@ k = 2 survives the loss of any one pose's view of a triangle (a specular highlig
 missed, a pose error, a noisy scan), at the price of more poses; what each face can reach is the
 same as with k = 1, so no requirement becomes infeasible by asking for redundancy.
 
+**One element per robot pose** (``exclusive``). When the rows are sets of one robot pose's
+exposures (:func:`vpp.planning.matrix.exposure_sets`), a plan may take at most one set per pose:
+Σ_{j of pose v} x_j ≤ 1 for every pose v, so the objective counts robot poses and no pose takes
+more exposures than a set holds. The greedy, the local searches, the core and the whole ILP
+all keep it; rows that repeat another's are merged only within one pose.
+
 **Infeasible requirements.** Before solving, each group is checked against the union of *all*
 candidates; a group that even all candidates together cannot satisfy is listed in ``unmet`` and
 left out of the optimisation (its faces still count wherever other groups use them), so the rest
@@ -120,8 +126,10 @@ class CoverResult:
         status: ``"optimal"`` (HiGHS proved it, or the count meets the area bound),
             ``"core_optimal"`` (optimal among the core's candidates, large models),
             ``"time_limit"`` (HiGHS's incumbent at the limit, gap > 0 possible), ``"greedy"``
-            (HiGHS had nothing better than the greedy solution in time), or ``"empty"`` (no group
-            is both required and satisfiable: nothing to choose).
+            (HiGHS had nothing better than the greedy solution in time), ``"empty"`` (no group
+            is both required and satisfiable: nothing to choose), or ``"infeasible"`` (under
+            ``exclusive``, HiGHS proved that no plan with one candidate per label meets every
+            satisfiable group; ``chosen`` is then the greedy's, ``feasible`` False).
         objective: Σ x_j + ε Σ cost'_j x_j of ``chosen`` (= the number of poses when no cost).
         bound: HiGHS's dual bound on that objective (a lower bound on any plan).
         gap: (objective − bound) / objective, 0 when proved optimal or empty.
@@ -280,7 +288,8 @@ def _covered_by(model: _Model, chosen) -> np.ndarray:
     return _count(model, chosen) >= model.need
 
 
-def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = None) -> list[int]:
+def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = None,
+            labels: np.ndarray | None = None) -> list[int]:
     """Greedy cover of the active groups, then reverse deletion of redundant poses.
 
     Each step takes the candidate with the largest Σ_g min(gain_g, deficit_g) / required_g
@@ -288,7 +297,8 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
     much as a large one); ties go to the lower cost, then the lower index. With redundancy an
     element's gain is its area / k_e for each pose it still lacks (progress towards k_e).
     ``runners_up``, when given, receives the :data:`CORE_PER_STEP` best-scoring candidates of
-    every step (the core of :func:`solve`).
+    every step (the core of :func:`solve`). ``labels`` (``exclusive`` of :func:`solve`): a
+    candidate whose label ≥ 0 is another chosen one's is not taken.
     """
     B = model.B.tocsr().astype(float)
     act = np.flatnonzero(model.active)
@@ -297,6 +307,7 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
     count = np.zeros(B.shape[1], np.int64)
     k_e = model.need.astype(float)
     chosen: list[int] = []
+    blocked = np.zeros(B.shape[0], bool)
     tie = np.zeros(B.shape[0]) if cost is None else cost / (cost.max() + 1.0) * 1e-9
     while True:
         # what each group still lacks in area covered k_e times (> 0 until it is met) caps the
@@ -309,6 +320,7 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
         gain = np.asarray(gain.todense()) if sp.issparse(gain) else gain
         score = (np.minimum(gain, np.maximum(deficit, 0)) / np.maximum(need, 1e-300)).sum(axis=1)
         score[chosen] = -1.0
+        score[blocked] = -1.0
         j = int(np.argmax(score - tie))
         if score[j] <= 0:                                   # cannot happen for active groups
             break
@@ -316,6 +328,8 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
             top = np.argsort(-(score - tie), kind="stable")[:CORE_PER_STEP]
             runners_up.update(int(k) for k in top if score[k] > 0)
         chosen.append(j)
+        if labels is not None and labels[j] >= 0:
+            blocked |= labels == labels[j]
         count += (np.asarray(B[j].todense()).ravel() > 0)
     # reverse deletion: drop poses that the others make redundant (costliest first)
     order = sorted(chosen, key=lambda j: (-(0 if cost is None else cost[j]), -chosen.index(j)))
@@ -381,22 +395,26 @@ def _objective_weights(cost: np.ndarray | None, n_c: int) -> np.ndarray:
     return 1.0 + w
 
 
-def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: int) -> np.ndarray:
+def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: int,
+                   labels: np.ndarray | None = None) -> np.ndarray:
     """``cand`` less candidates whose coverage rows repeat another's: of each set of identical rows
     the ``copies`` cheapest are kept (one is enough for a plain cover, k for redundancy k), which
     leaves the optimum unchanged. FOV-only coverage ignores the exposure, so a pose's exposures
-    are such repeats, and dropping them shrinks the ILP by the number of exposures."""
-    groups: dict[bytes, list[int]] = {}
+    are such repeats, and dropping them shrinks the ILP by the number of exposures. With
+    ``labels`` (one set per robot pose), rows repeat only within one label: a repeat at another
+    pose may be the one a plan needs beside that pose's other sets."""
+    groups: dict[tuple, list[int]] = {}
     for j in cand:
         row = B.indices[B.indptr[j]:B.indptr[j + 1]]
-        groups.setdefault(np.sort(row).tobytes(), []).append(int(j))
+        label = int(labels[j]) if labels is not None else -1
+        groups.setdefault((label, np.sort(row).tobytes()), []).append(int(j))
     keep = [j for same in groups.values() for j in sorted(same, key=lambda j: (c_x[j], j))[:copies]]
     return np.array(sorted(keep), np.int64)
 
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
           merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True,
-          search=None) -> CoverResult:
+          search=None, exclusive=None) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -418,12 +436,22 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             all it covers instead), so the optimum, the bound and the status hold for all
             candidates. The others are still used by the cost tie-break (a chosen candidate
             swapped for a cheaper one that keeps every requirement met).
+        exclusive: optional (n_candidates,) int, a label per candidate (its robot pose), −1 for
+            none: at most one candidate of each label ≥ 0 is chosen (module docstring). A group
+            that only candidates of one label together could meet is then out of reach, yet is
+            not listed in ``unmet`` (which looks at the union of all candidates): the result is
+            ``feasible`` False.
     """
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
     model = _reduce(A, areas, groups, merge, redundancy)
     n_c = A.shape[0]
     c_x = _objective_weights(cost, n_c)
+    labels = None
+    if exclusive is not None:
+        labels = np.asarray(exclusive, np.int64)
+        if labels.shape != (n_c,):
+            raise ValueError(f"set cover: exclusive must have shape ({n_c},), got {labels.shape}")
 
     def finish(chosen, status, bound):
         chosen = sorted(int(j) for j in chosen)
@@ -443,14 +471,15 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             raise ValueError(f"set cover: search must have shape ({n_c},), got {search.shape}")
         idx = np.flatnonzero(search)
         sub = solve(A[idx], areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
-                    merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core)
+                    merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core,
+                    exclusive=None if labels is None else labels[idx])
         greedy_len = sub.greedy_size
-        return finish(_cheaper_swaps(model, [int(idx[j]) for j in sub.chosen], c_x), sub.status, sub.bound)
+        return finish(_cheaper_swaps(model, [int(idx[j]) for j in sub.chosen], c_x, labels), sub.status, sub.bound)
     if not model.active.any():
         greedy_len = 0
         return finish([], "empty", 0.0)
     runners_up: set[int] = set()
-    greedy = _greedy(model, cost, runners_up)
+    greedy = _greedy(model, cost, runners_up, labels)
     greedy_len = len(greedy)
     # restrict to the elements the active groups use and the candidates that cover any of them
     act = np.flatnonzero(model.active)
@@ -459,23 +488,27 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     W = W[:, used]
     Bt = model.B[:, used].T.tocsr().astype(float)           # (n_e, n_c)
     area_bound = _area_bound(model, Bt, W, act)
-    best, best_status = _cheaper_swaps(model, _two_for_one(model, greedy), c_x), "greedy"
-    if len(best) <= area_bound:
+    best, best_status = _cheaper_swaps(model, _two_for_one(model, greedy, labels), c_x, labels), "greedy"
+    # under `exclusive` the greedy can stall short of a requirement (one set per pose): the
+    # searches below then look for any feasible plan, without a cut at the greedy's size
+    best_ok = labels is None or _feasible(model, _covered_by(model, best))
+    if best_ok and len(best) <= area_bound:
         return finish(best, "optimal", area_bound)
     core = sorted(runners_up | set(greedy))
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         chosen, core_status = _solve_core(A, areas, groups, model, np.asarray(core, np.int64), c_x,
-                                          max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy)
-        if chosen is not None and len(chosen) <= len(best):
-            best, best_status = chosen, core_status
-        if len(best) <= area_bound:
+                                          max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy,
+                                          labels)
+        if chosen is not None and (not best_ok or len(chosen) <= len(best)):
+            best, best_status, best_ok = chosen, core_status, True
+        if best_ok and len(best) <= area_bound:
             return finish(best, "optimal", area_bound)
         if model.B.shape[1] > CORE_MIN_ELEMENTS and n_c > WHOLE_MAX_CANDIDATES:
             return finish(best, best_status, area_bound)
 
     # the whole model: only plans with fewer poses than the best so far are searched
     cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
-    cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)))
+    cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)), labels)
     Bt = Bt[:, cand]
     n_x, n_y = len(cand), len(used)
     link = sp.hstack([-Bt, sp.diags(model.need[used].astype(float), format="csr")], format="csr")  # k_e y − Σx ≤ 0
@@ -492,7 +525,17 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     c = np.concatenate([np.ones(n_x), np.zeros(n_y)])
     constraints = [LinearConstraint(link, -np.inf, 0.0),
                    LinearConstraint(need, model.required[act], np.inf),
-                   LinearConstraint(sp.csr_matrix(c[None]), -np.inf, len(best) - 1)]
+                   LinearConstraint(sp.csr_matrix(c[None]), -np.inf, len(best) - 1 if best_ok else n_x)]
+    if labels is not None:
+        # one set per robot pose: Σ_{j of pose v} x_j ≤ 1 for each pose with several sets here
+        lab = labels[cand]
+        multi = [v for v, n in zip(*np.unique(lab[lab >= 0], return_counts=True)) if n > 1]
+        if multi:
+            row_of = {int(v): r for r, v in enumerate(multi)}
+            ks = np.flatnonzero(np.isin(lab, multi))
+            E = sp.csr_matrix((np.ones(len(ks)), ([row_of[int(lab[k])] for k in ks], ks)),
+                              shape=(len(multi), n_x + n_y))
+            constraints.append(LinearConstraint(E, -np.inf, 1.0))
     # y_e may stay continuous where k_e = 1 (see the module docstring); with k_e > 1 a continuous
     # y_e = count / k_e would credit a partly covered element, so those y are binary
     integrality = np.concatenate([np.ones(n_x), (model.need[used] > 1).astype(float)])
@@ -504,15 +547,15 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         options["presolve"] = False
     res = milp(c, constraints=constraints, integrality=integrality, bounds=Bounds(0.0, 1.0), options=options)
     if res.status == 2:                                     # no plan beats the best known
-        return finish(best, "optimal", float(len(best)))
+        return finish(best, "optimal" if best_ok else "infeasible", float(len(best)))
     bound = getattr(res, "mip_dual_bound", None)
     bound = float(bound) if bound is not None and np.isfinite(bound) else 0.0
     # HiGHS's bound holds for plans under the cut; the best known plan itself caps the optimum
-    bound = min(max(bound, area_bound), float(len(best)))
+    bound = min(max(bound, area_bound), float(len(best))) if best_ok else max(bound, area_bound)
     if res.x is not None:
         x_chosen = [int(cand[k]) for k in np.flatnonzero(res.x[:n_x] > 0.5)]
-        if _feasible(model, _covered_by(model, x_chosen)) and len(x_chosen) < len(best):
-            x_chosen = _cheaper_swaps(model, x_chosen, c_x)
+        if _feasible(model, _covered_by(model, x_chosen)) and (not best_ok or len(x_chosen) < len(best)):
+            x_chosen = _cheaper_swaps(model, x_chosen, c_x, labels)
             if res.status == 0:
                 return finish(x_chosen, "optimal", max(bound, float(len(x_chosen))))
             return finish(x_chosen, "time_limit", bound)
@@ -521,17 +564,18 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
-                mip_rel_gap: float, redundancy: int) -> tuple[list[int] | None, str]:
+                mip_rel_gap: float, redundancy: int, labels: np.ndarray | None = None) -> tuple[list[int] | None, str]:
     """The exact ILP restricted to the ``core`` candidates, its elements merged by their coverage
     over the core alone: (chosen, status) with chosen feasible for the whole problem (None if
     not, which would be a numerical slip) and status "core_optimal" when HiGHS proves it optimal
     among the core's candidates, else that of the core's solve."""
     sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
-                time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False)
+                time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False,
+                exclusive=None if labels is None else labels[core])
     chosen = [int(core[j]) for j in sub.chosen]
     if not (sub.feasible and _feasible(model, _covered_by(model, chosen))):
         return None, "greedy"
-    return _cheaper_swaps(model, chosen, c_x), "core_optimal" if sub.status == "optimal" else sub.status
+    return _cheaper_swaps(model, chosen, c_x, labels), "core_optimal" if sub.status == "optimal" else sub.status
 
 
 def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndarray) -> float:
@@ -548,11 +592,12 @@ def _area_bound(model: _Model, Bt: sp.csr_matrix, W: sp.csr_matrix, act: np.ndar
     return float(k.max()) if k.size else 0.0
 
 
-def _two_for_one(model: _Model, chosen: list[int]) -> list[int]:
+def _two_for_one(model: _Model, chosen: list[int], labels: np.ndarray | None = None) -> list[int]:
     """Local search below a heuristic plan: while two chosen poses can be replaced by one
     candidate with every requirement still met, do it (one pose fewer each time). For each pair
     left out, one sparse product scores every candidate at once: the area of each active group
-    that the candidate would complete (elements one pose short of their k_e that it covers)."""
+    that the candidate would complete (elements one pose short of their k_e that it covers).
+    ``labels``: the replacement's label must not be one of the remaining poses' (``exclusive``)."""
     chosen = list(chosen)
     act = np.flatnonzero(model.active)
     if len(chosen) < 2 or not act.size:
@@ -572,7 +617,8 @@ def _two_for_one(model: _Model, chosen: list[int]) -> list[int]:
                 short = (count == model.need - 1).astype(float)          # one pose short
                 gain = np.asarray((Bf @ sp.diags(short) @ W.T).todense())  # (n_c, n_active)
                 ok = np.flatnonzero(np.all(have[None, :] + gain >= req[None, :] - 1e-9, axis=1))
-                ok = [int(j) for j in ok if j not in rest]
+                taken = _taken(labels, rest)
+                ok = [int(j) for j in ok if j not in rest and not (labels is not None and labels[j] in taken)]
                 if ok:
                     chosen = rest + [ok[0]]
                     improved = True
@@ -582,9 +628,15 @@ def _two_for_one(model: _Model, chosen: list[int]) -> list[int]:
     return chosen
 
 
-def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[int]:
+def _taken(labels: np.ndarray | None, chosen) -> set:
+    """The labels ≥ 0 of ``chosen`` (``exclusive`` of :func:`solve`)."""
+    return set() if labels is None else {int(labels[j]) for j in chosen if labels[j] >= 0}
+
+
+def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np.ndarray | None = None) -> list[int]:
     """The tie-break: each chosen pose (costliest first) replaced by the cheapest candidate that
-    keeps every requirement met, if it is cheaper. Same pose count, lower or equal cost."""
+    keeps every requirement met, if it is cheaper. Same pose count, lower or equal cost; under
+    ``labels``, never a second candidate of a remaining one's label."""
     chosen = list(chosen)
     if not chosen or np.ptp(c_x) == 0:
         return chosen
@@ -593,10 +645,11 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[in
     for j in sorted(chosen, key=lambda j: -c_x[j]):
         rest = [k for k in chosen if k != j]
         count = np.asarray(B[rest].sum(axis=0)).ravel() if rest else np.zeros(B.shape[1])
+        taken = _taken(labels, rest)
         for alt in order:
             if c_x[alt] >= c_x[j]:
                 break
-            if alt in rest:
+            if alt in rest or (labels is not None and labels[alt] in taken):
                 continue
             row = B.indices[B.indptr[alt]:B.indptr[alt + 1]]
             c2 = count.copy()
@@ -609,10 +662,11 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray) -> list[in
 
 # --- reference --------------------------------------------------------------------------------
 
-def brute_force(A, areas, groups, redundancy: int = 1) -> list[int] | None:
+def brute_force(A, areas, groups, redundancy: int = 1, exclusive=None) -> list[int] | None:
     """A smallest candidate set meeting every satisfiable group, by enumeration (tests only).
 
-    Groups that the union of all candidates cannot satisfy are ignored, as in :func:`solve`.
+    Groups that the union of all candidates cannot satisfy are ignored, as in :func:`solve`;
+    ``exclusive`` labels: subsets with two candidates of one label ≥ 0 are skipped.
     Subsets are tried by size, then lexicographically; exponential: keep n_candidates ≲ 15.
     """
     A, areas, groups, _ = _check(A, areas, groups)
@@ -624,8 +678,16 @@ def brute_force(A, areas, groups, redundancy: int = 1) -> list[int] | None:
         required = req * total - REQ_TOL * total
         if required > 0 and areas[idx][D[:, idx].any(axis=0)].sum() >= required:
             need.append((idx, required))
-    for k in range(D.shape[0] + 1):
+    largest = D.shape[0]
+    if exclusive is not None:                # one per label: no more than the labels (and the unlabelled)
+        lab = np.asarray(exclusive)
+        largest = len(np.unique(lab[lab >= 0])) + int((lab < 0).sum())
+    for k in range(largest + 1):
         for combo in itertools.combinations(range(D.shape[0]), k):
+            if exclusive is not None:
+                lab = [int(exclusive[j]) for j in combo if exclusive[j] >= 0]
+                if len(lab) != len(set(lab)):
+                    continue
             count = D[list(combo)].sum(axis=0) if combo else np.zeros(D.shape[1], int)
             covered = (count >= k_e) & (count > 0)
             if all(areas[idx][covered[idx]].sum() >= r for idx, r in need):
