@@ -83,6 +83,9 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned", "simulated:2", "learned:2"],
                     help="coverage models, MODEL:K for redundancy K")
     ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--first-draw", type=int, default=0, help="the first execution's draw (executions are draws "
+                                                             "FIRST … FIRST+DRAWS-1: a run stopped part-way "
+                                                             "is finished from its plan.json)")
     ap.add_argument("--max-poses", type=int, default=None, help="the planner's pose budget (default none)")
     ap.add_argument("--shortlist", type=int, default=24, help="views short-listed for MODEL~K (default 24)")
     ap.add_argument("-v", "--verbose", action="store_true", help="the planner's progress")
@@ -145,7 +148,7 @@ def main() -> None:
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
-            for draw in range(args.draws):
+            for n, draw in enumerate(range(args.first_draw, args.first_draw + args.draws)):
                 covered = execute(part, scanner, poses, draw, args.scale, distance=distance)
                 ok = met(part, covered, req)
                 for f in req:
@@ -168,13 +171,14 @@ def main() -> None:
                 extras.append(extra)
                 finished.append(done)
                 if say:
-                    say(f"execution {draw + 1}/{args.draws}: {'first time right' if ftr[-1] else 'short'}"
+                    say(f"execution {n + 1}/{args.draws} (draw {draw}): {'first time right' if ftr[-1] else 'short'}"
                         + ("" if ftr[-1] else f", {extra} extra poses, {'finished' if done else 'unfinished'}")
                         + f" (so far {np.mean(ftr):.0%} first time right)")
             r = {"ftr_rate": float(np.mean(ftr)), "poses": p.robot_poses, "scans": len(poses), "extra_poses_mean": float(np.mean(extras)),
                  # executions met after the extra poses (the rest ran out of the second plan's poses)
                  "finished_rate": float(np.mean(finished)),
-                 "planning_seconds": seconds, "draws": args.draws, "plan_ok": p.ok, "redundancy": int(k or 1),
+                 "planning_seconds": seconds, "draws": args.draws, "first_draw": args.first_draw, "plan_ok": p.ok,
+                 "redundancy": int(k or 1),
                  "robust_setups": int(robust or 0), "max_poses": args.max_poses,
                  "exposures_per_pose": int(per_pose or 1),
                  "setups_met": p.solver.get("robust", {}).get("setups_met"),
@@ -193,7 +197,7 @@ def main() -> None:
             short = sorted((v["met"], f) for f, v in r["faces"].items())[:2]
             print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{p.robot_poses:>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
-    Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "scale": args.scale,
+    Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "first_draw": args.first_draw, "scale": args.scale,
                                                        "edge_length": args.edge_length, "cache": args.cache},
                                           "results": results}, indent=2) + "\n")
 
