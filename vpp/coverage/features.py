@@ -120,9 +120,10 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
         first[inverse] = np.arange(len(pix))
         for kind, scene in scenes.items():
             signal, _ = camera_signal(scene, camera, uv[first], uniq)
+            normals: dict = {}          # the exposures of one pose draw the same keyed normals
             for k, factor in enumerate(factors):
                 sig = signal if factor == 1.0 else signal * factor
-                images = expose(sig, sensor, uniq, seed + (1000 if kind == "hr" else 0), ci, noise)
+                images = expose(sig, sensor, uniq, seed + (1000 if kind == "hr" else 0), ci, noise, normals)
                 if kind == "pbr":
                     intens[k].append(images[:-1, inverse].T)
                     dec = decode(images, spec, 0.0, sensor.max_dn + 1)
