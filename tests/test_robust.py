@@ -10,7 +10,8 @@ from scipy import sparse
 from scenes import faced_box
 from vpp.planning.candidates import Candidate, generate_candidates
 from vpp.planning.plan import plan
-from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
+from vpp.planning.robust import scenario_seeds, shortlist_views, stack
+from vpp.planning.whatif import scenario_matrices
 from vpp.planning.roi import parse_roi
 from vpp.planning.setcover import group_coverage, solve
 from vpp.simulation.scanner import Scanner
@@ -128,7 +129,7 @@ def test_robust_plan_meets_every_requirement_under_each_of_its_setups(box, tmp_p
 def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, monkeypatch):
     """A second plan with more setups scans only the new setup; the cached setup's matrix is the
     scanned one, and an entry of another part or scale is not read."""
-    from vpp.planning import robust
+    from vpp.planning import whatif
     from vpp.simulation.twin import RealityTwin
 
     scanner = Scanner.preset()
@@ -153,16 +154,16 @@ def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, m
     assert len(calls) == views  # another scale: nothing reused
     assert not list(tmp_path.rglob("*.tmp"))
     monkeypatch.setenv("VPP_CACHE", str(tmp_path / "mine"))
-    assert robust.default_cache_dir() == tmp_path / "mine"
+    assert whatif.default_cache_dir() == tmp_path / "mine"
     monkeypatch.delenv("VPP_CACHE")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert robust.default_cache_dir() == tmp_path / "xdg" / "vpp"
+    assert whatif.default_cache_dir() == tmp_path / "xdg" / "vpp"
 
 
 def test_cache_code_key_ignores_comments_and_docstrings_not_code(tmp_path):
     """The what-if cache's code key: a reworded comment or docstring keeps it, a changed constant
     or statement does not (each would otherwise throw away hours of what-if scans or keep stale ones)."""
-    from vpp.planning.robust import _code_text
+    from vpp.planning.whatif import _code_text
 
     def text(src):
         f = tmp_path / "m.py"

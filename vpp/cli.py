@@ -212,7 +212,7 @@ def cmd_plan(args) -> int:
     inputs["terms"] = file_hash(args.terms)
     cache_dir = None
     if args.robust and not args.no_cache:
-        from vpp.planning.robust import default_cache_dir
+        from vpp.planning.whatif import default_cache_dir
 
         cache_dir = args.cache or default_cache_dir()
     result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,

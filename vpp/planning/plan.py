@@ -46,7 +46,7 @@ from typing import Callable
 import numpy as np
 
 from vpp.planning import SIMULATED_SCALE
-from vpp.planning.candidates import Candidate, generate_candidates
+from vpp.planning.candidates import generate_candidates
 from vpp.planning.matrix import coverage_matrix, dominated_sets, exposure_sets, face_coverage
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
@@ -146,7 +146,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
-    what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.robust.WhatIfCache`).
+    what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
     plus this much (capped at what the setup's short list can give it), a margin for the setups
     the plan was not made with. ``holdout``: M more what-if setups, not planned for, on which the
@@ -261,7 +261,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 from vpp.planning.robust import leave_one_out as loo_estimate
 
                 loo = loo_estimate(A_opt, areas_opt, groups_opt, len(groups), cost=cost_opt,
-                                    time_limit=min(10.0, time_limit_s), redundancy=redundancy, progress=say)
+                                   time_limit=min(10.0, time_limit_s), redundancy=redundancy, progress=say,
+                                   exclusive=exclusive, search=search)
                 robust_info["leave_one_out"] = {"met": int(loo.sum()), "setups": int(len(loo)),
                                                 "share": float(loo.mean())}
             if holdout:
@@ -356,8 +357,8 @@ def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views
 def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, scale, cache_dir, redundancy, say):
     """The plan checked on M what-if setups it was not made with (the K + 1st to K + Mth of its
     seed): per setup, does every face reach its requirement?"""
-    from vpp.planning.robust import scenario_matrices, scenario_seeds
-    from vpp.planning.setcover import group_coverage
+    from vpp.planning.robust import scenario_seeds, setups_met
+    from vpp.planning.whatif import scenario_matrices
 
     seeds = scenario_seeds(seed, k + m)[k:]
     say(f"hold-out: the plan under {m} what-if setups it was not made with")
@@ -366,8 +367,7 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
     at = {int(r): n for n, r in enumerate(rows)}
     sel = [at[i] for i in chosen]
     areas = part.areas[roi_mask]
-    req = np.array([r for _, r in groups])
-    met = np.array([bool(np.all(group_coverage(M, areas, groups, sel, redundancy) >= req - 1e-9)) for M in S])
+    met = np.array([bool(setups_met(M, areas, groups, sel, len(groups), redundancy)[1][0]) for M in S])
     return {"met": int(met.sum()), "setups": int(m), "share": float(met.mean()), "setup_seeds": seeds}
 
 
@@ -375,8 +375,9 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
                      cache_dir=None, margin: float = 0.0):
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
     rows of the base matrix beside their K what-if setups' matrices."""
-    from vpp.planning.robust import scenario_matrices, scenario_seeds, shortlist_views, stack
+    from vpp.planning.robust import scenario_seeds, shortlist_views, stack
     from vpp.planning.setcover import greedy_cover, group_coverage
+    from vpp.planning.whatif import scenario_matrices
 
     first = greedy_cover(A, areas, groups, cost=cost)
     views = set(shortlist_views(A, areas, groups, cands, int(n_views), first))
@@ -402,17 +403,16 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
     """Per face, the chosen poses' coverage under each what-if setup (worst, mean) and the setups
     under which no short-listed pose set meets the face's requirement (left out of the ILP); the
     setups in which the plan meets every requirement (count and share)."""
-    from vpp.planning.setcover import group_coverage
+    from vpp.planning.robust import setups_met
 
-    cov = group_coverage(A, areas, groups, chosen, redundancy).reshape(-1, n_base)[1:]   # (K, n_groups)
-    req = np.array([r for _, r in groups[:n_base]])
+    cov, met = setups_met(A, areas, groups, chosen, n_base, redundancy)
+    cov, met = cov[1:], met[1:]                                      # the K setups: (K, n_groups), (K,)
     faces = {}
     for g, f in enumerate(group_faces):
         faces[str(f)] = {"worst": float(cov[:, g].min()) if len(cov) else None,
                          "mean": float(cov[:, g].mean()) if len(cov) else None,
                          "setups_unreachable": [int(u // n_base) - 1 for u in unmet if u >= n_base and u % n_base == g]}
     # the plan's own estimate of its first-time-right rate: the share of its setups it meets in full
-    met = (cov >= req[None, :] - 1e-9).all(axis=1) if len(cov) else np.zeros(0, bool)
     return {"faces": faces, "setups_met": int(met.sum()), "setups_met_share": float(met.mean()) if len(met) else None}
 
 

@@ -27,38 +27,19 @@ metal returns light from only in a narrow glint, a pose 0.1–1 mm and 0.01–0.
 away (the Stair's risers: 0.14 at the nominal pose, 0.00 after the miss and ICP, in one measured
 setup), and a planner that leaves it out is optimistic there.
 
-Cost: each what-if scan is a full reality-twin scan (traced once per view for all its exposures),
-so the setups are simulated only on a *short list* of views (:func:`shortlist_views`): the base
-model's greedy plan and, round-robin over the required faces, the views the base model ranks best
-on each face. ``views`` × K twin scans of all a view's exposures, one ICP registration each: about
-3.5 s per view and setup at the planner's scale 0.2 on this 2-core machine beside one other job
-(24 views × 12 setups ≈ 17 min).
+The what-if scans themselves, their registration and labelling, their cost and their cache are
+in :mod:`vpp.planning.whatif`; this module chooses what to scan (the short list, the setups'
+seeds), stacks the instance and estimates the plan's first-time-right rate.
 """
 
 from __future__ import annotations
 
-import ast
-import hashlib
-import json
-import os
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from scipy import sparse
 
-from vpp.coverage.label import covered_triangles_sets, register_points
-from vpp.coverage.register import MeshDistance
-from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
-from vpp.planning.matrix import roi_matrix, views_of
-from vpp.simulation.part import Part
-from vpp.simulation.linalg import transform
-from vpp.simulation.scanner import Scanner
-from vpp.simulation.twin import RealityTwin
-
-#: Points that register a what-if recording (ICP's cost is linear in them; six unknowns).
-ICP_POINTS = 4000
 
 #: Offset of the planner's what-if seeds: execution draws (benchmarks, datasets) use small seeds.
 SEED_BASE = 900_000_000
@@ -102,140 +83,6 @@ def shortlist_views(A: sparse.csr_matrix, areas: np.ndarray, groups, candidates:
     return picked
 
 
-def default_cache_dir() -> Path:
-    """Where ``vpp plan`` keeps what-if scans: ``$VPP_CACHE``, else ``$XDG_CACHE_HOME/vpp`` (``~/.cache/vpp``)."""
-    if os.environ.get("VPP_CACHE"):
-        return Path(os.environ["VPP_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vpp"
-
-
-def _code_hash() -> str:
-    """The source of everything a what-if scan's result depends on: a change to the twin, the
-    decoding or the labelling invalidates the cache by itself. Python files count by their syntax
-    tree without docstrings (:func:`_code_text`), so an edited comment or docstring keeps the
-    cache, and any change to the code itself does not."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for f in sorted((root / "simulation").rglob("*")) + [root / "coverage" / n for n in
-                                                        ("label.py", "register.py", "visibility.py")] + [Path(__file__)]:
-        if f.is_file() and f.suffix in (".py", ".json"):
-            h.update(f.relative_to(root).as_posix().encode() + _code_text(f))
-    return h.hexdigest()[:16]
-
-
-def _code_text(path: Path) -> bytes:
-    """A Python file's syntax tree less its docstrings (comments never reach the tree), as text;
-    any other file's bytes."""
-    if path.suffix != ".py":
-        return path.read_bytes()
-    tree = ast.parse(path.read_bytes())
-    for node in ast.walk(tree):
-        body = getattr(node, "body", None)
-        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
-                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)):
-            node.body = body[1:] or [ast.Pass()]
-    return ast.dump(tree).encode()
-
-
-class WhatIfCache:
-    """What-if scans on disk, one small file per (setup, view): the ROI triangles each exposure of
-    the view acquired. The key is the content of everything the scan depends on (the part's
-    mesh, the scanner, the ROI, the twin's scale and samples, the view's pose, exposures and seeds,
-    the code), so a re-plan with more setups, another short list or other options scans only
-    what it has not scanned before, and a stale entry cannot be read. Files are written whole
-    (a temporary file renamed), so an interrupted plan leaves none half-written."""
-
-    def __init__(self, folder: str | Path, part: Part, scanner: Scanner, roi_mask: np.ndarray, scale: float,
-                 samples: int):
-        h = hashlib.sha256()
-        for a in (part.vertices, part.triangles, np.asarray(roi_mask, bool)):
-            h.update(np.ascontiguousarray(a).tobytes())
-        h.update(json.dumps(scanner.to_dict(), sort_keys=True).encode())
-        h.update(f"{scale!r} {samples} {ICP_POINTS} {_code_hash()}".encode())
-        self.folder = Path(folder) / "whatif" / h.hexdigest()[:24]
-
-    def _path(self, setup: int, twin_seed: int, T: np.ndarray, exposures) -> Path:
-        h = hashlib.sha256(np.ascontiguousarray(T, float).tobytes())
-        h.update(json.dumps([int(setup), int(twin_seed), [float(e) for e in exposures]]).encode())
-        return self.folder / f"{h.hexdigest()[:32]}.npz"
-
-    def get(self, setup, twin_seed, T, exposures, n_triangles: int) -> list[np.ndarray] | None:
-        path = self._path(setup, twin_seed, T, exposures)
-        if not path.is_file():
-            return None
-        try:
-            with np.load(path) as z:
-                out = []
-                for k in range(len(exposures)):
-                    m = np.zeros(n_triangles, bool)
-                    m[z[f"e{k}"]] = True
-                    out.append(m)
-                return out
-        except (OSError, KeyError, ValueError):  # unreadable: scan again
-            return None
-
-    def put(self, setup, twin_seed, T, exposures, covered: list[np.ndarray]) -> None:
-        path = self._path(setup, twin_seed, T, exposures)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **{f"e{k}": np.flatnonzero(c).astype(np.int32) for k, c in enumerate(covered)})
-        os.replace(tmp, path)
-
-
-def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
-                      setup_seeds, scale: float = 0.25, samples: int = 4,
-                      progress: Callable[[str], None] | None = None,
-                      cache_dir: str | Path | None = None) -> list[sparse.csr_matrix]:
-    """One (n_candidates, n_roi_triangles) bool matrix per what-if setup: the ROI triangles that
-    the virtual scanner with that setup's physics terms acquires from each candidate (the robot
-    missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring).
-    ``cache_dir``: keep and reuse the scans there (:class:`WhatIfCache`)."""
-    say = progress or (lambda m: None)
-    cache = WhatIfCache(cache_dir, part, scanner, roi_mask, scale, samples) if cache_dir is not None else None
-    n_cached = 0
-    by_view = views_of(candidates)
-    distance = MeshDistance(part.vertices, part.triangles)
-    # what each view can see does not depend on the setup: once per view
-    vis = {view: visible(part, scanner, candidates[members[0]].config(), mask=roi_mask)
-           for view, members in by_view.items()}
-    out = []
-    n_done, n_all = 0, len(by_view) * len(setup_seeds)
-    for s, setup in enumerate(setup_seeds):
-        covered: dict[int, np.ndarray] = {}
-        for view, members in by_view.items():
-            cfg = candidates[members[0]].config()
-            exposures = [candidates[i].exposure_us for i in members]
-            twin_seed = int(setup) + 1 + int(view)
-            hit = (cache.get(setup, twin_seed, cfg.T_part_scanner, exposures, part.n_triangles)
-                   if cache is not None and vis[view].any() else None)
-            if hit is not None:
-                covered.update(zip(members, hit))
-                n_cached += 1
-            elif vis[view].any():
-                twin = RealityTwin(scanner, seed=twin_seed, scale=scale, samples=samples, setup_seed=int(setup))
-                scans = twin.scan_exposures(part, cfg, exposures)
-                # registered (ICP from the nominal pose) and labelled as a recording is; the
-                # exposures of one view share its pose, so one registration serves them all
-                pts = [cfg.to_part(sc.points) for sc in scans]
-                union = np.concatenate(pts)
-                reg = (register_points(part, union, strict=False, distance=distance, max_points=ICP_POINTS)
-                       if len(union) else None)
-                if reg is not None:
-                    pts = [transform(p, reg.T) for p in pts]
-                sets = covered_triangles_sets(part, pts, mask=vis[view])
-                covered.update(zip(members, sets))
-                if cache is not None:
-                    cache.put(setup, twin_seed, cfg.T_part_scanner, exposures, sets)
-            n_done += 1
-            if n_done % 10 == 0 or n_done == n_all:
-                say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})"
-                    + (f", {n_cached} from the cache" if n_cached else ""))
-        out.append(roi_matrix(covered, len(candidates), roi_mask))
-    return out
-
-
 def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.ndarray, groups):
     """The robust set-cover instance: columns = the base matrix's then each setup's, areas tiled,
     groups repeated per block with their columns offset (the base groups first, in order)."""
@@ -247,8 +94,21 @@ def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.nd
     return A_all, areas_all, groups_all
 
 
+def setups_met(A, areas, groups, chosen, n_groups: int, redundancy: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Of a stacked instance (:func:`stack`; ``n_groups`` groups per block, the base block
+    first), the coverage of each block's groups by ``chosen`` (n_blocks, n_groups) and, per block,
+    whether ``chosen`` meets every group's *base* requirement there (n_blocks,) bool: a setup
+    met in full, as an execution in that setup would be first time right (the margin of
+    ``--robust-margin`` is slack for the search, not part of the requirement)."""
+    from vpp.planning.setcover import group_coverage
+
+    cov = group_coverage(A, areas, groups, chosen, redundancy).reshape(-1, n_groups)
+    req = np.array([r for _, r in groups[:n_groups]])
+    return cov, (cov >= req[None, :] - 1e-9).all(axis=1)
+
+
 def leave_one_out(A, areas, groups, n_groups: int, cost=None, time_limit: float = 10.0, redundancy: int = 1,
-                  progress: Callable[[str], None] | None = None) -> np.ndarray:
+                  progress: Callable[[str], None] | None = None, exclusive=None, search=None) -> np.ndarray:
     """(K,) bool: for each what-if setup k of a stacked instance (:func:`stack`; ``n_groups`` groups
     per block, the base block first), whether the plan made without setup k meets every
     requirement under setup k.
@@ -256,19 +116,19 @@ def leave_one_out(A, areas, groups, n_groups: int, cost=None, time_limit: float 
     The plan's own setups say nothing about a new one (it was made to meet them all); its mean
     is the leave-one-out estimate of the probability that a plan made this way meets a setup it
     was not made with — one execution's setup, that is the first-time-right rate. Each of the K
-    plans is solved as the plan itself is (greedy, local search, ILP within ``time_limit``), with
-    setup k's requirements set to 0."""
-    from vpp.planning.setcover import group_coverage, solve
+    plans is solved as the plan itself is (greedy, local search, ILP within ``time_limit``, over
+    ``search`` and with one set per robot pose under ``exclusive``, as :func:`solve` takes them),
+    with setup k's requirements set to 0."""
+    from vpp.planning.setcover import solve
 
     say = progress or (lambda m: None)
     K = len(groups) // n_groups - 1
-    req = np.array([r for _, r in groups[:n_groups]])
     out = np.zeros(K, bool)
     for k in range(K):
         lo, hi = (k + 1) * n_groups, (k + 2) * n_groups
         without = [(idx, 0.0 if lo <= g < hi else r) for g, (idx, r) in enumerate(groups)]
-        res = solve(A, areas, without, cost=cost, time_limit=time_limit, redundancy=redundancy)
-        cov = group_coverage(A, areas, groups[lo:hi], res.chosen, redundancy)
-        out[k] = bool(np.all(cov >= req - 1e-9))
+        res = solve(A, areas, without, cost=cost, time_limit=time_limit, redundancy=redundancy, search=search,
+                    exclusive=exclusive)
+        out[k] = bool(setups_met(A, areas, groups, res.chosen, n_groups, redundancy)[1][k + 1])
         say(f"leave one setup out: {k + 1}/{K} ({int(out[:k + 1].sum())} met so far)")
     return out
