@@ -294,3 +294,24 @@ def test_plan_json_loads_back(box, tmp_path):
     q = Plan.load(tmp_path / "plan.json")
     assert q.to_dict() == json.loads((tmp_path / "plan.json").read_text())
     assert q.robot_poses == p.robot_poses and q.ok == p.ok
+
+
+@pytest.mark.parametrize("model", ["simulated", "learned"])
+def test_coverage_matrix_in_worker_processes_equals_one_process(model):
+    """The views' nominal scans (or the learned model's predictions, the model loaded again in
+    each process from its file) in two processes give the matrix of one, bit for bit."""
+    from vpp.coverage.predict import load_predictor
+    from vpp.planning.candidates import generate_candidates
+    from vpp.planning.matrix import coverage_matrix
+    from vpp.simulation.part import load_part
+
+    part = load_part(EXAMPLES / "stair" / "part.step", edge_length=3.0)
+    scanner = Scanner.preset()
+    mask = np.ones(part.n_triangles, bool)
+    cands = generate_candidates(part, scanner, mask, seed=0, **{**OPTS, "exposures_us": (1000.0, 4000.0)})[:6]
+    pred = load_predictor(seed=2) if model == "learned" else None
+    kw = dict(scale=0.15, seed=2, predictor=pred)
+    one = coverage_matrix(part, scanner, cands, mask, model, **kw)
+    two = coverage_matrix(part, scanner, cands, mask, model, workers=2, **kw)
+    assert len({c.view for c in cands}) >= 2 and one.nnz > 0
+    assert (one != two).nnz == 0

@@ -160,6 +160,23 @@ def test_what_if_cache_gives_the_same_matrices_without_scanning(box, tmp_path, m
     assert whatif.default_cache_dir() == tmp_path / "xdg" / "vpp"
 
 
+def test_what_if_scans_in_worker_processes_equal_one_process(box, tmp_path):
+    """Two worker processes scan the same (setup, view) pairs as one process, bit for bit (each
+    scan is seeded by its own setup and view), and what they leave in the cache is read back."""
+    scanner = Scanner.preset()
+    mask = np.ones(box.n_triangles, bool)
+    cands = generate_candidates(box, scanner, mask, seed=0, **OPTS)[:8]
+    seeds = scenario_seeds(0, 1)
+    one = scenario_matrices(box, scanner, cands, mask, seeds, scale=0.15)
+    two = scenario_matrices(box, scanner, cands, mask, seeds, scale=0.15, workers=2, cache_dir=tmp_path)
+    assert len({c.view for c in cands}) >= 2 and all(M.nnz > 0 for M in one)
+    assert all((a != b).nnz == 0 for a, b in zip(one, two))
+    said = []
+    again = scenario_matrices(box, scanner, cands, mask, seeds, scale=0.15, cache_dir=tmp_path, progress=said.append)
+    assert all((a != b).nnz == 0 for a, b in zip(one, again))
+    assert any("from the cache" in m for m in said)
+
+
 def test_cache_code_key_ignores_comments_and_docstrings_not_code(tmp_path):
     """The what-if cache's code key: a reworded comment or docstring keeps it, a changed constant
     or statement does not (each would otherwise throw away hours of what-if scans or keep stale ones)."""
@@ -191,7 +208,8 @@ def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
     r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
     assert main(["plan", str(mesh), "--roi", str(r), "--robust", "-1", "--out", str(tmp_path / "o"), "-q"]) == 2
-    for bad in (["--robust-margin", "1.5"], ["--robust-margin", "-0.1"], ["--holdout", "-1"]):
+    for bad in (["--robust-margin", "1.5"], ["--robust-margin", "-0.1"], ["--holdout", "-1"], ["--workers", "0"],
+                ["--exposures-per-pose", "0"]):
         assert main(["plan", str(mesh), "--roi", str(r), "--robust", "2", *bad, "--out", str(tmp_path / "o"),
                      "-q"]) == 2
     assert not (tmp_path / "o").exists()

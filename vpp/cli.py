@@ -206,6 +206,8 @@ def cmd_plan(args) -> int:
                           f"and {args.holdout}")
     if args.exposures_per_pose < 1:
         raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)
@@ -220,7 +222,7 @@ def cmd_plan(args) -> int:
                   exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
                   holdout=args.holdout if args.robust else 0, cache_dir=cache_dir, robot=robot,
                   refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
-                  predictor=predictor, progress=say, inputs=inputs)
+                  predictor=predictor, progress=say, inputs=inputs, workers=args.workers)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
         write_report(out, part, scanner, result, roi.mask(part))
@@ -434,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the plan then minimises robot poses; default 1: it minimises scans, and a pose "
                         "may be scanned at two exposures as two scans)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes for the simulated or learned coverage matrix and the what-if scans "
+                        "(the same plan as one; default 1)")
     p.add_argument("--scale", type=float, default=SIMULATED_SCALE,
                    help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")

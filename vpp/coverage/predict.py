@@ -109,4 +109,6 @@ def load_predictor(path=None, seed: int = 0):
     predictor.exposures = exposures
 
     predictor.checkpoint = ck
+    # the file it came from: a worker process of the planner loads the same model from it
+    predictor.path, predictor.seed = str(path or shipped_model_path()), int(seed)
     return predictor

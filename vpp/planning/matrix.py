@@ -35,39 +35,67 @@ MODELS = ("fov", "simulated", "learned")
 def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
                     model: str = "fov", scale: float = 0.25, seed: int = 0,
                     predictor: Callable | None = None, progress: Callable[[str], None] | None = None,
-                    terms=()) -> sparse.csr_matrix:
-    """(n_candidates, n_roi_triangles) boolean CSR matrix (see the module docstring)."""
+                    terms=(), workers: int = 1) -> sparse.csr_matrix:
+    """(n_candidates, n_roi_triangles) boolean CSR matrix (see the module docstring).
+    ``workers``: the views of ``simulated`` and ``learned`` in that many processes
+    (:func:`vpp.parallel.pool_map`; ``learned`` then needs the predictor of
+    :func:`vpp.coverage.predict.load_predictor`, which each process loads again from its file);
+    the same matrix as one process."""
+    from vpp.parallel import pool_map
+
     if model not in MODELS:
         raise ValueError(f"coverage model must be one of {MODELS}, got {model!r}")
     if model == "learned" and predictor is None:
         raise ValueError("the learned coverage model needs a predictor")
-    covered: dict[int, np.ndarray] = {}
     say = progress or (lambda m: None)
     by_view = views_of(candidates)
-    vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
-    for k, (view, members) in enumerate(by_view.items()):
-        first = candidates[members[0]]
-        cfg = first.config()
-        vis = visible(part, scanner, cfg, mask=roi_mask)   # only ROI triangles count here
-        if model == "fov":
-            covs = [vis] * len(members)
-        elif model == "simulated":
-            if not (vis & roi_mask).any():
-                covs = [np.zeros(part.n_triangles, bool)] * len(members)
-            else:
-                scans = vs.scan_exposures(part, cfg, [candidates[i].exposure_us for i in members])
-                covs = covered_triangles_sets(part, [cfg.to_part(s.points) for s in scans], mask=vis & roi_mask)
-        elif not (vis & roi_mask).any():
-            covs = [np.zeros(part.n_triangles, bool)] * len(members)
-        elif hasattr(predictor, "exposures"):  # one trace for all exposures of the view
-            covs = [np.asarray(c, bool) & vis for c in
-                    predictor.exposures(part, scanner, cfg, [candidates[i].exposure_us for i in members])]
-        else:
-            covs = [np.asarray(predictor(part, scanner, candidates[i].config()), bool) & vis for i in members]
+    path = (predictor.path, predictor.seed) if hasattr(predictor, "path") else None
+    if model == "fov" or (model == "learned" and path is None):
+        workers = 1                        # FOV is one Embree query per view; a bare function cannot travel
+    tasks = [(view, [candidates[i] for i in members]) for view, members in by_view.items()]
+    if workers > 1:       # each process builds its virtual scanner or loads the model once
+        run = pool_map(_view_coverage, tasks, workers, _coverage_init,
+                       (part, scanner, roi_mask, model, scale, seed, terms, path))
+    else:
+        shared = _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, None, predictor)
+        run = (_view_coverage(shared, t) for t in tasks)
+    covered: dict[int, np.ndarray] = {}
+    for k, ((view, members), covs) in enumerate(zip(by_view.items(), run)):
         covered.update(zip(members, covs))
         if (k + 1) % 25 == 0 or k + 1 == len(by_view):
             say(f"coverage ({model}): {k + 1}/{len(by_view)} views")
     return roi_matrix(covered, len(candidates), roi_mask)
+
+
+def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, path, predictor=None) -> dict:
+    """What the views of one matrix share, built once per process (``path``: the learned
+    predictor's (file, seed), to load it again)."""
+    if model == "learned" and predictor is None:
+        from vpp.coverage.predict import load_predictor
+
+        predictor = load_predictor(*path)
+    vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
+    return {"part": part, "scanner": scanner, "roi": roi_mask, "model": model, "vs": vs, "predictor": predictor}
+
+
+def _view_coverage(shared: dict, task) -> list[np.ndarray]:
+    """(T,) bool covered for each candidate of one view (its exposures), by the shared model."""
+    part, scanner, roi_mask, model = shared["part"], shared["scanner"], shared["roi"], shared["model"]
+    view, cands = task
+    cfg = cands[0].config()
+    vis = visible(part, scanner, cfg, mask=roi_mask)   # only ROI triangles count here
+    exposures = [c.exposure_us for c in cands]
+    if model == "fov":
+        return [vis] * len(cands)
+    if not (vis & roi_mask).any():
+        return [np.zeros(part.n_triangles, bool)] * len(cands)
+    if model == "simulated":
+        scans = shared["vs"].scan_exposures(part, cfg, exposures)
+        return covered_triangles_sets(part, [cfg.to_part(s.points) for s in scans], mask=vis & roi_mask)
+    predictor = shared["predictor"]
+    if hasattr(predictor, "exposures"):  # one trace for all exposures of the view
+        return [np.asarray(c, bool) & vis for c in predictor.exposures(part, scanner, cfg, exposures)]
+    return [np.asarray(predictor(part, scanner, c.config()), bool) & vis for c in cands]
 
 
 def views_of(candidates: list[Candidate]) -> dict[int, list[int]]:

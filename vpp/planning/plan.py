@@ -144,7 +144,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
-         holdout: int = 0, leave_one_out: bool = True) -> Plan:
+         holdout: int = 0, leave_one_out: bool = True, workers: int = 1) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -152,7 +152,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     the plan was not made with. ``holdout``: M more what-if setups, not planned for, on which the
     plan is checked (``solver["robust"]["holdout"]``: the share it meets in full, an estimate of
     its first-time-right rate from setups it has not seen). ``leave_one_out``: the leave-one-setup-out
-    estimate under ``robust`` (K more set covers; ``solver["robust"]["leave_one_out"]``)."""
+    estimate under ``robust`` (K more set covers; ``solver["robust"]["leave_one_out"]``).
+    ``workers``: the simulated or learned coverage matrix and the what-if scans in that many
+    processes (:mod:`vpp.parallel`), the same plan as one."""
     from vpp.planning.setcover import group_coverage, solve
 
     scanner = scanner or Scanner.preset()
@@ -194,7 +196,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     else:
         out_of_reach = []
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
-                        predictor=predictor, progress=say, terms=terms) if cands else None
+                        predictor=predictor, progress=say, terms=terms, workers=workers) if cands else None
     req = face_requirements(roi)
     groups, group_faces = [], []
     for f, r in sorted(req.items()):
@@ -216,7 +218,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say,
-                cache_dir, robust_margin)
+                cache_dir, robust_margin, workers)
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -267,7 +269,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                                 "share": float(loo.mean())}
             if holdout:
                 robust_info["holdout"] = _holdout(part, scanner, cands, roi_mask, rows, [i for j in chosen for i in members[j]],
-                                                  groups, robust, int(holdout), seed, scale, cache_dir, redundancy, say)
+                                                  groups, robust, int(holdout), seed, scale, cache_dir, redundancy, say,
+                                                  workers)
             solver["robust"] = robust_info
         chosen = [i for j in chosen for i in members[j]]
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}
@@ -354,7 +357,8 @@ def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views
     return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
 
 
-def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, scale, cache_dir, redundancy, say):
+def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, scale, cache_dir, redundancy, say,
+             workers: int = 1):
     """The plan checked on M what-if setups it was not made with (the K + 1st to K + Mth of its
     seed): per setup, does every face reach its requirement?"""
     from vpp.planning.robust import scenario_seeds, setups_met
@@ -363,7 +367,7 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
     seeds = scenario_seeds(seed, k + m)[k:]
     say(f"hold-out: the plan under {m} what-if setups it was not made with")
     S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
-                          cache_dir=cache_dir)
+                          cache_dir=cache_dir, workers=workers)
     at = {int(r): n for n, r in enumerate(rows)}
     sel = [at[i] for i in chosen]
     areas = part.areas[roi_mask]
@@ -372,7 +376,7 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
 
 
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,
-                     cache_dir=None, margin: float = 0.0):
+                     cache_dir=None, margin: float = 0.0, workers: int = 1):
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
     rows of the base matrix beside their K what-if setups' matrices."""
     from vpp.planning.robust import scenario_seeds, shortlist_views, stack
@@ -385,7 +389,7 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     say(f"robust: {len(views)} short-listed views ({len(rows)} candidate scans) under {k} what-if setups")
     seeds = scenario_seeds(seed, k)
     S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
-                          cache_dir=cache_dir)
+                          cache_dir=cache_dir, workers=workers)
     A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups)
     if margin > 0:
         # each setup's requirement raised by the margin, no higher than its short list can give

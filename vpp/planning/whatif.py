@@ -36,6 +36,7 @@ from vpp.coverage.visibility import visible
 from vpp.planning.candidates import Candidate
 from vpp.planning.matrix import roi_matrix, views_of
 from vpp.simulation.linalg import transform
+from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.twin import RealityTwin
@@ -102,6 +103,9 @@ class WhatIfCache:
         h.update(json.dumps([int(setup), int(twin_seed), [float(e) for e in exposures]]).encode())
         return self.folder / f"{h.hexdigest()[:32]}.npz"
 
+    def has(self, setup, twin_seed, T, exposures) -> bool:
+        return self._path(setup, twin_seed, T, exposures).is_file()
+
     def get(self, setup, twin_seed, T, exposures, n_triangles: int) -> list[np.ndarray] | None:
         path = self._path(setup, twin_seed, T, exposures)
         if not path.is_file():
@@ -126,53 +130,94 @@ class WhatIfCache:
         os.replace(tmp, path)
 
 
+def _scan_init(part: Part, scanner: Scanner, scale: float, samples: int) -> dict:
+    """What every what-if scan of one part needs, built once per process."""
+    return {"part": part, "scanner": scanner, "scale": scale, "samples": samples,
+            "distance": MeshDistance(part.vertices, part.triangles)}
+
+
+def _scan(shared: dict, task) -> list[np.ndarray]:
+    """One view under one setup: the twin's scans at the view's exposures, registered (ICP from
+    the nominal pose; the exposures of one view share its pose, so one registration serves
+    them all) and labelled as a recording is. Returns the acquired triangles per exposure."""
+    setup, twin_seed, T, exposures, vis_idx = task
+    part, scanner = shared["part"], shared["scanner"]
+    vis = np.zeros(part.n_triangles, bool)
+    vis[vis_idx] = True
+    cfg = ScanConfig(T, float(exposures[0]), source="<candidate>")
+    twin = RealityTwin(scanner, seed=twin_seed, scale=shared["scale"], samples=shared["samples"],
+                       setup_seed=int(setup))
+    pts = [cfg.to_part(sc.points) for sc in twin.scan_exposures(part, cfg, exposures)]
+    union = np.concatenate(pts)
+    reg = (register_points(part, union, strict=False, distance=shared["distance"], max_points=ICP_POINTS)
+           if len(union) else None)
+    if reg is not None:
+        pts = [transform(p, reg.T) for p in pts]
+    return [np.flatnonzero(c).astype(np.int32) for c in covered_triangles_sets(part, pts, mask=vis)]
+
+
 def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
                       setup_seeds, scale: float = 0.25, samples: int = 4,
                       progress: Callable[[str], None] | None = None,
-                      cache_dir: str | Path | None = None) -> list[sparse.csr_matrix]:
+                      cache_dir: str | Path | None = None, workers: int = 1) -> list[sparse.csr_matrix]:
     """One (n_candidates, n_roi_triangles) bool matrix per what-if setup: the ROI triangles that
     the virtual scanner with that setup's physics terms acquires from each candidate (the robot
     missing the pose, the recording registered by ICP and labelled, ε_d: see the module docstring).
-    ``cache_dir``: keep and reuse the scans there (:class:`WhatIfCache`)."""
+    ``cache_dir``: keep and reuse the scans there (:class:`WhatIfCache`). ``workers``: scans in
+    that many processes (:func:`vpp.parallel.pool_map`), the same matrices as one."""
+    from vpp.parallel import pool_map
+
     say = progress or (lambda m: None)
     cache = WhatIfCache(cache_dir, part, scanner, roi_mask, scale, samples) if cache_dir is not None else None
-    n_cached = 0
     by_view = views_of(candidates)
-    distance = MeshDistance(part.vertices, part.triangles)
     # what each view can see does not depend on the setup: once per view
     vis = {view: visible(part, scanner, candidates[members[0]].config(), mask=roi_mask)
            for view, members in by_view.items()}
+
+    def key(s, view):
+        members = by_view[view]
+        return (setup_seeds[s], int(setup_seeds[s]) + 1 + int(view), candidates[members[0]].T_part_scanner,
+                [candidates[i].exposure_us for i in members])
+
+    # the scans to make: every (setup, view) that sees the ROI and is not in the cache
+    todo = [(s, view) for s in range(len(setup_seeds)) for view in by_view
+            if vis[view].any() and not (cache is not None and cache.has(*key(s, view)))]
+    n_all = len(setup_seeds) * len(by_view)
+    n_cached = n_all - len(todo) - sum(not v.any() for v in vis.values()) * len(setup_seeds)
+    tasks = [key(s, view) + (np.flatnonzero(vis[view]),) for s, view in todo]
+    scanned = pool_map(_scan, tasks, workers, _scan_init, (part, scanner, scale, samples))
+    pending = iter(zip(todo, tasks))
+    nxt = next(pending, None)
     out = []
-    n_done, n_all = 0, len(by_view) * len(setup_seeds)
-    for s, setup in enumerate(setup_seeds):
+    n_done = 0
+    for s in range(len(setup_seeds)):
         covered: dict[int, np.ndarray] = {}
         for view, members in by_view.items():
-            cfg = candidates[members[0]].config()
-            exposures = [candidates[i].exposure_us for i in members]
-            twin_seed = int(setup) + 1 + int(view)
-            hit = (cache.get(setup, twin_seed, cfg.T_part_scanner, exposures, part.n_triangles)
-                   if cache is not None and vis[view].any() else None)
-            if hit is not None:
-                covered.update(zip(members, hit))
-                n_cached += 1
-            elif vis[view].any():
-                twin = RealityTwin(scanner, seed=twin_seed, scale=scale, samples=samples, setup_seed=int(setup))
-                scans = twin.scan_exposures(part, cfg, exposures)
-                # registered (ICP from the nominal pose) and labelled as a recording is; the
-                # exposures of one view share its pose, so one registration serves them all
-                pts = [cfg.to_part(sc.points) for sc in scans]
-                union = np.concatenate(pts)
-                reg = (register_points(part, union, strict=False, distance=distance, max_points=ICP_POINTS)
-                       if len(union) else None)
-                if reg is not None:
-                    pts = [transform(p, reg.T) for p in pts]
-                sets = covered_triangles_sets(part, pts, mask=vis[view])
-                covered.update(zip(members, sets))
-                if cache is not None:
-                    cache.put(setup, twin_seed, cfg.T_part_scanner, exposures, sets)
             n_done += 1
-            if n_done % 10 == 0 or n_done == n_all:
+            if not vis[view].any():
+                continue
+            if nxt is not None and nxt[0] == (s, view):
+                idx = next(scanned)
+                if cache is not None:
+                    cache.put(*nxt[1][:4], [_mask(i, part.n_triangles) for i in idx])
+                nxt = next(pending, None)
+                sets = [_mask(i, part.n_triangles) for i in idx]
+            else:
+                sets = cache.get(*key(s, view), part.n_triangles)
+                if sets is None:                    # the file went bad since it was listed: scan again
+                    sets = [_mask(i, part.n_triangles) for i in
+                            _scan(_scan_init(part, scanner, scale, samples), key(s, view) + (np.flatnonzero(vis[view]),))]
+            covered.update(zip(members, sets))
+            if n_done % 10 == 0:
                 say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})"
                     + (f", {n_cached} from the cache" if n_cached else ""))
         out.append(roi_matrix(covered, len(candidates), roi_mask))
+    say(f"what-if setups: {n_all}/{n_all} scans ({len(setup_seeds)} setups)"
+        + (f", {n_cached} from the cache" if n_cached else ""))
     return out
+
+
+def _mask(idx: np.ndarray, n: int) -> np.ndarray:
+    m = np.zeros(n, bool)
+    m[idx] = True
+    return m

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import re
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Callable
@@ -88,6 +88,16 @@ class Part:
     units: str = "mm"
 
     def __post_init__(self):
+        for arr in (self.vertices, self.triangles, self.face_ids):
+            readonly(arr)
+
+    def __getstate__(self) -> dict:
+        """Pickled as its fields only: the cached Embree scene cannot travel to another process,
+        and every cached property is rebuilt there on first use."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
         for arr in (self.vertices, self.triangles, self.face_ids):
             readonly(arr)
 

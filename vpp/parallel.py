@@ -1,0 +1,62 @@
+"""Per-view work in worker processes, with results in task order whatever the worker count.
+
+The planner's costly loops are one independent job per view: the nominal scan of a candidate pose
+at its exposures (``--coverage simulated``), the learned model's prediction (``learned``), and the
+reality-twin what-if scans of ``--robust`` (one per view and setup, 3–6 s each). Every such job
+is seeded by its own key (the view, the setup), never by a random stream shared across views, so
+a pool of processes gives the same matrices as one process, bit for bit (the tests check it).
+
+:func:`pool_map` runs ``fn(shared, task)`` for each task: ``shared`` is built once per process by
+``init(*init_args)`` (the part's Embree scene, a mesh-distance index, a loaded model: what is
+costly to make and cannot be pickled), the tasks and results travel by pickle. Workers are
+started with ``spawn``, never ``fork``: Embree's and PyTorch's thread pools do not survive a fork.
+With ``workers`` ≤ 1 (the default everywhere) nothing is started and the same code runs inline.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable, Iterator, Sequence
+
+_SHARED = None
+
+
+def default_workers() -> int:
+    """The cores this process may use (``os.sched_getaffinity`` where there is one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _init(init: Callable, init_args: tuple) -> None:
+    global _SHARED
+    _SHARED = init(*init_args)
+
+
+def _call(fn: Callable, task):
+    return fn(_SHARED, task)
+
+
+def pool_map(fn: Callable, tasks: Sequence, workers: int, init: Callable, init_args: tuple = ()) -> Iterator:
+    """``fn(shared, task)`` for each of ``tasks``, yielded in task order; ``shared`` =
+    ``init(*init_args)`` once per process. ``fn`` and ``init`` must be module-level functions
+    (they are pickled by name)."""
+    tasks = list(tasks)
+    workers = min(int(workers), len(tasks))
+    if workers <= 1:
+        shared = init(*init_args)
+        for t in tasks:
+            yield fn(shared, t)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init, initargs=(init, init_args)) as pool:
+        futures = [pool.submit(_call, fn, t) for t in tasks]
+        try:
+            for f in futures:
+                yield f.result()
+        finally:
+            for f in futures:
+                f.cancel()
