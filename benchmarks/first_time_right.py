@@ -35,6 +35,7 @@ import numpy as np
 
 from vpp.coverage.label import label_recording
 from vpp.coverage.register import MeshDistance
+from vpp.parallel import pool_map
 from vpp.planning.plan import Plan, face_requirements, plan, robot_visits
 from vpp.planning.reach import Robot
 from vpp.planning.roi import load_roi
@@ -69,6 +70,16 @@ def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, dista
     return covered
 
 
+def _draw_init(part, scanner, scale: float) -> dict:
+    return {"part": part, "scanner": scanner, "scale": scale, "distance": MeshDistance(part.vertices, part.triangles)}
+
+
+def _draw(shared: dict, task) -> np.ndarray:
+    """One execution (a worker's job under ``--workers``)."""
+    poses, draw = task
+    return execute(shared["part"], shared["scanner"], poses, draw, shared["scale"], distance=shared["distance"])
+
+
 def met(part, covered, req) -> dict[int, bool]:
     out = {}
     for f, r in req.items():
@@ -99,6 +110,8 @@ def main() -> None:
                                                             "(K more set covers)")
     ap.add_argument("--cache", default=None, help="what-if scan cache of MODEL~K plans (default none: planning "
                                                   "seconds are then those of a first plan)")
+    ap.add_argument("--workers", type=int, default=1, help="processes for the plans' matrices and what-if scans and "
+                                                           "for the executions (the same results as one)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
     if args.quick:
@@ -142,14 +155,15 @@ def main() -> None:
                          robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
                          exposures_per_pose=int(per_pose or 1), cache_dir=args.cache,
                          robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0,
-                         leave_one_out=not args.no_loo)
+                         leave_one_out=not args.no_loo, workers=args.workers)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
             poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             ftr, extras, finished, achieved = [], [], [], {f: [] for f in req}
-            for n, draw in enumerate(range(args.first_draw, args.first_draw + args.draws)):
-                covered = execute(part, scanner, poses, draw, args.scale, distance=distance)
+            draws = range(args.first_draw, args.first_draw + args.draws)
+            runs = pool_map(_draw, [(poses, d) for d in draws], args.workers, _draw_init, (part, scanner, args.scale))
+            for n, (draw, covered) in enumerate(zip(draws, runs)):
                 ok = met(part, covered, req)
                 for f in req:
                     m = part.face_ids == f

@@ -1,6 +1,7 @@
 """Planning time on a large part: ~300k triangles, ~500 candidate scans, each stage timed.
 
     python benchmarks/plan_speed.py [--part cylinder] [--edge-length 0.5] [--models fov simulated learned]
+                                    [--workers 1 2]
 
 The example part meshed finely (cylinder at ε_l = 0.5 mm: 278k triangles), its roi.json, the
 UR5e cell, the default candidate set (sphere cap + face normals, 4 exposures). Stages timed
@@ -35,6 +36,8 @@ def main() -> None:
     ap.add_argument("--part", default="cylinder")
     ap.add_argument("--edge-length", type=float, default=0.5)
     ap.add_argument("--models", nargs="+", default=["fov", "simulated"])
+    ap.add_argument("--workers", type=int, nargs="+", default=[1],
+                    help="worker processes (several: each model planned with each, in this run)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/plan_speed.json"))
     args = ap.parse_args()
     ex = ROOT / "vpp/data/examples" / args.part
@@ -52,7 +55,7 @@ def main() -> None:
                "load_seconds": t_load, "models": {}}
     print(f"{args.part}: {part.n_triangles} triangles ({results['roi_triangles']} in the ROI), "
           f"meshed in {t_load:.1f} s", flush=True)
-    for model in args.models:
+    for model, workers in [(m, w) for m in args.models for w in args.workers]:
         marks = []
         start = time.perf_counter()
 
@@ -60,7 +63,8 @@ def main() -> None:
             marks.append((time.perf_counter() - start, msg))
             print(f"  [{marks[-1][0]:7.1f} s] {msg}", flush=True)
 
-        p = plan(part, roi, scanner, coverage=model, robot=Robot(), seed=0, predictor=predictor, progress=say)
+        p = plan(part, roi, scanner, coverage=model, robot=Robot(), seed=0, predictor=predictor, progress=say,
+                 workers=workers)
         total = time.perf_counter() - start
 
         def at(text):
@@ -71,9 +75,11 @@ def main() -> None:
                   "reachability": None if None in (t_reach, t_cand) else t_reach - t_cand,
                   "coverage_matrix": None if None in (t_cov, t_reach) else t_cov - t_reach,
                   "set_cover_and_rest": None if t_cov is None else total - t_cov}
-        results["models"][model] = {"seconds": total, "candidates": p.candidates, "poses": len(p.poses),
-                                    "ok": p.ok, "solver": p.solver, "stages": stages}
-        print(f"{model}: {total:.1f} s, {p.candidates} reachable candidates, {len(p.poses)} poses, "
+        name = model if args.workers == [1] else f"{model} workers={workers}"
+        results["models"][name] = {"seconds": total, "candidates": p.candidates, "poses": len(p.poses),
+                                   "ok": p.ok, "solver": p.solver, "stages": stages, "workers": workers,
+                                   "chosen": [q.candidate for q in p.poses]}
+        print(f"{name}: {total:.1f} s, {p.candidates} reachable candidates, {len(p.poses)} poses, "
               f"stages " + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items() if v is not None)
               + f" — goal < 120 s {'reached' if total < 120 else 'NOT reached'}", flush=True)
     results["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count()}

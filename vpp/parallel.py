@@ -11,6 +11,8 @@ a pool of processes gives the same matrices as one process, bit for bit (the tes
 costly to make and cannot be pickled), the tasks and results travel by pickle. Workers are
 started with ``spawn``, never ``fork``: Embree's and PyTorch's thread pools do not survive a fork.
 With ``workers`` ≤ 1 (the default everywhere) nothing is started and the same code runs inline.
+A script that calls the library with ``workers`` > 1 needs Python's usual ``if __name__ ==
+"__main__":`` guard around its top level (a spawned process imports the script again).
 """
 
 from __future__ import annotations
