@@ -315,3 +315,18 @@ def test_coverage_matrix_in_worker_processes_equals_one_process(model):
     two = coverage_matrix(part, scanner, cands, mask, model, workers=2, **kw)
     assert len({c.view for c in cands}) >= 2 and one.nnz > 0
     assert (one != two).nnz == 0
+
+
+def test_the_overview_sees_a_placed_part_as_it_stands_on_the_table():
+    """Laid on the face whose normal is -y (base +z = part +y), the overview's up is the part's +y
+    and its viewpoint the base-frame one turned into the part's frame."""
+    from vpp.planning.report import VIEW_DIRECTION, view_frame
+
+    d, up = view_frame(None)
+    np.testing.assert_allclose(up, [0, 0, 1]) and np.testing.assert_allclose(d, VIEW_DIRECTION)
+    T = np.eye(4)
+    T[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]          # part +y → base +z, part +z → base -y
+    T[:3, 3] = [450, 0, 0]
+    d, up = view_frame(T.tolist())
+    np.testing.assert_allclose(up, [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ d, VIEW_DIRECTION, atol=1e-12)

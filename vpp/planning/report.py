@@ -38,9 +38,22 @@ def frustum_lines(scanner: Scanner, T_part_scanner: np.ndarray) -> list[np.ndarr
     return lines
 
 
+#: The overview's viewpoint, from the part's centre, and its up, in the robot's base frame (z up).
+VIEW_DIRECTION = (0.9, -1.3, 1.2)
+
+
+def view_frame(part_in_base=None) -> tuple[np.ndarray, np.ndarray]:
+    """(direction, up) of the overview in the part's frame: :data:`VIEW_DIRECTION` and the base
+    frame's +z turned by the placement's rotation (``solver["part_in_base"]``, 4×4), so a part
+    laid on another face or turned is seen as it stands on the table, not as its CAD lies."""
+    R = np.eye(3) if part_in_base is None else np.asarray(part_in_base, float)[:3, :3]
+    return R.T @ np.asarray(VIEW_DIRECTION, float), R.T @ np.array([0.0, 0.0, 1.0])
+
+
 def overview_picture(part: Part, scanner: Scanner, colors: np.ndarray, poses: list[np.ndarray],
-                     size=(900, 640), direction=(0.9, -1.3, 1.2)) -> np.ndarray:
-    """(H, W, 3) uint8: the part seen from an oblique viewpoint with every pose's frustum."""
+                     size=(900, 640), direction=VIEW_DIRECTION, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """(H, W, 3) uint8: the part seen from an oblique viewpoint with every pose's frustum
+    (``direction`` from the part's centre and ``up``, part frame)."""
     # Frame the part (the frusta run out of the picture where they must): the part fills about
     # half of it, so that its colours stay readable under the poses' lines.
     centre = 0.5 * (part.bounds[0] + part.bounds[1])
@@ -48,7 +61,7 @@ def overview_picture(part: Part, scanner: Scanner, colors: np.ndarray, poses: li
     d = np.asarray(direction, float)
     d /= np.linalg.norm(d)
     dist = 2.6 * radius
-    view = look_at(centre + d * dist, centre)
+    view = look_at(centre + d * dist, centre, up)
     focal = 0.5 * min(size) / np.tan(np.arcsin(min(0.95, radius / dist)))
     lines = [line for T in poses for line in frustum_lines(scanner, T)]
     return render_view(part, view, colors, focal, size, lines)
@@ -71,7 +84,8 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     colors = np.tile(OTHER, (part.n_triangles, 1))
     colors[roi_mask & covered] = COVERED
     colors[roi_mask & ~covered] = MISSED
-    img = overview_picture(part, scanner, colors, [p.T_part_scanner for p in plan.poses])
+    direction, up = view_frame(plan.solver.get("part_in_base"))
+    img = overview_picture(part, scanner, colors, [p.T_part_scanner for p in plan.poses], direction=direction, up=up)
     png = _png(img)
     (out_dir / "coverage.png").write_bytes(png)
     b64 = base64.b64encode(png).decode("ascii")
