@@ -215,6 +215,22 @@ def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_robust_plan_without_its_leave_one_out_estimate(box, tmp_path):
+    import json
+
+    from vpp.cli import main
+    from vpp.simulation.plyio import write_mesh_ply
+
+    mesh, r = tmp_path / "box.ply", tmp_path / "roi.json"
+    write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
+    r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1], "required_coverage": 0.3}]}))
+    out = tmp_path / "o"
+    assert main(["plan", str(mesh), "--roi", str(r), "--coverage", "fov", "--robust", "2", "--shortlist", "2",
+                 "--scale", "0.15", "--no-leave-one-out", "--no-cache", "--no-robot", "--out", str(out), "-q"]) in (0, 2)
+    robust = json.loads((out / "plan.json").read_text())["solver"]["robust"]
+    assert robust["setups"] == 2 and "leave_one_out" not in robust
+
+
 def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
     scanner = Scanner.preset()
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.6},

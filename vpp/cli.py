@@ -222,7 +222,8 @@ def cmd_plan(args) -> int:
                   exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
                   holdout=args.holdout if args.robust else 0, cache_dir=cache_dir, robot=robot,
                   refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
-                  predictor=predictor, progress=say, inputs=inputs, workers=args.workers)
+                  predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
+                  leave_one_out=not args.no_leave_one_out)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
         write_report(out, part, scanner, result, roi.mask(part))
@@ -427,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--holdout", type=int, default=0, metavar="M",
                    help="under --robust, check the plan on M more what-if setups it was not made with: "
                         "its first-time-right estimate (default 0)")
+    p.add_argument("--no-leave-one-out", action="store_true",
+                   help="under --robust, skip the leave-one-setup-out estimate of the first-time-right rate "
+                        "(K more set covers, minutes on large instances)")
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="keep the what-if scans of --robust there and reuse them in later plans "
                         "(default $VPP_CACHE, else ~/.cache/vpp)")
