@@ -49,13 +49,13 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
         raise ValueError("the learned coverage model needs a predictor")
     say = progress or (lambda m: None)
     by_view = views_of(candidates)
-    path = (predictor.path, predictor.seed) if hasattr(predictor, "path") else None
-    if model == "fov" or (model == "learned" and path is None):
+    reload = (predictor.path, predictor.seed) if hasattr(predictor, "path") else None
+    if model == "fov" or (model == "learned" and reload is None):
         workers = 1                        # FOV is one Embree query per view; a bare function cannot travel
     tasks = [(view, [candidates[i] for i in members]) for view, members in by_view.items()]
     if workers > 1:       # each process builds its virtual scanner or loads the model once
         run = pool_map(_view_coverage, tasks, workers, _coverage_init,
-                       (part, scanner, roi_mask, model, scale, seed, terms, path))
+                       (part, scanner, roi_mask, model, scale, seed, terms, reload))
     else:
         shared = _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, None, predictor)
         run = (_view_coverage(shared, t) for t in tasks)
@@ -67,13 +67,13 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
     return roi_matrix(covered, len(candidates), roi_mask)
 
 
-def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, path, predictor=None) -> dict:
-    """What the views of one matrix share, built once per process (``path``: the learned
-    predictor's (file, seed), to load it again)."""
+def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, reload, predictor=None) -> dict:
+    """What the views of one matrix share, built once per process (``reload``: the learned
+    predictor's (file, seed), to load it again there)."""
     if model == "learned" and predictor is None:
         from vpp.coverage.predict import load_predictor
 
-        predictor = load_predictor(*path)
+        predictor = load_predictor(*reload)
     vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
     return {"part": part, "scanner": scanner, "roi": roi_mask, "model": model, "vs": vs, "predictor": predictor}
 
