@@ -130,9 +130,10 @@ class WhatIfCache:
         os.replace(tmp, path)
 
 
-def _scan_init(part: Part, scanner: Scanner, scale: float, samples: int) -> dict:
-    """What every what-if scan of one part needs, built once per process."""
-    return {"part": part, "scanner": scanner, "scale": scale, "samples": samples,
+def _scan_init(part: Part, scanner: Scanner, scale: float, samples: int, vis: dict) -> dict:
+    """What every what-if scan of one part needs, built once per process (``vis``: view → the
+    ROI triangles it can see)."""
+    return {"part": part, "scanner": scanner, "scale": scale, "samples": samples, "vis": vis,
             "distance": MeshDistance(part.vertices, part.triangles)}
 
 
@@ -140,10 +141,8 @@ def _scan(shared: dict, task) -> list[np.ndarray]:
     """One view under one setup: the twin's scans at the view's exposures, registered (ICP from
     the nominal pose; the exposures of one view share its pose, so one registration serves
     them all) and labelled as a recording is. Returns the acquired triangles per exposure."""
-    setup, twin_seed, T, exposures, vis_idx = task
-    part, scanner = shared["part"], shared["scanner"]
-    vis = np.zeros(part.n_triangles, bool)
-    vis[vis_idx] = True
+    setup, twin_seed, T, exposures, view = task
+    part, scanner, vis = shared["part"], shared["scanner"], shared["vis"][view]
     cfg = ScanConfig(T, float(exposures[0]), source="<candidate>")
     twin = RealityTwin(scanner, seed=twin_seed, scale=shared["scale"], samples=shared["samples"],
                        setup_seed=int(setup))
@@ -184,8 +183,8 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
             if vis[view].any() and not (cache is not None and cache.has(*key(s, view)))]
     n_all = len(setup_seeds) * len(by_view)
     n_cached = n_all - len(todo) - sum(not v.any() for v in vis.values()) * len(setup_seeds)
-    tasks = [key(s, view) + (np.flatnonzero(vis[view]),) for s, view in todo]
-    scanned = pool_map(_scan, tasks, workers, _scan_init, (part, scanner, scale, samples))
+    tasks = [key(s, view) + (view,) for s, view in todo]
+    scanned = pool_map(_scan, tasks, workers, _scan_init, (part, scanner, scale, samples, vis))
     pending = iter(zip(todo, tasks))
     nxt = next(pending, None)
     out = []
@@ -206,7 +205,7 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
                 sets = cache.get(*key(s, view), part.n_triangles)
                 if sets is None:                    # the file went bad since it was listed: scan again
                     sets = [_mask(i, part.n_triangles) for i in
-                            _scan(_scan_init(part, scanner, scale, samples), key(s, view) + (np.flatnonzero(vis[view]),))]
+                            _scan(_scan_init(part, scanner, scale, samples, vis), key(s, view) + (view,))]
             covered.update(zip(members, sets))
             if n_done % 10 == 0:
                 say(f"what-if setups: {n_done}/{n_all} scans (setup {s + 1}/{len(setup_seeds)})"
