@@ -142,7 +142,15 @@ def test_directional_albedo_matches_monte_carlo(name, roughness):
 
 # -- projector defocus and subsurface: fringe attenuation ------------------------------------
 
-def _check_attenuation(scan, sigma_px, spec, rtol=1e-6):
+#: Embree traces in float32: a hit's depth is off by ~1.4e-5 mm at 180 mm (render.py), so each
+#: path's blur σ ∝ |z − focus| is off by ~4e-7 relative at 39 mm from the focus, which the
+#: attenuation exp(−(ωσ)²/2) passes on times (ωσ)² (≤ 1.0 in these scenes). 1e-6 sat at that
+#: floor (an embreex build rounded 2 of 89 376 pixels 1.00× past it); a wrong model is off by
+#: (ωσ)² · Δσ/σ, 10⁻² and more.
+ATTENUATION_RTOL = 4e-6
+
+
+def _check_attenuation(scan, sigma_px, spec, rtol=ATTENUATION_RTOL):
     """Per frequency, modulation = Ib / 255 · flat · exp(−(ω σ)² / 2) at every lit pixel."""
     for cam in ("left", "right"):
         c = scan.cameras[cam]
