@@ -196,11 +196,10 @@ def scenario_matrices(part: Part, scanner: Scanner, candidates: list[Candidate],
             if not vis[view].any():
                 continue
             if nxt is not None and nxt[0] == (s, view):
-                idx = next(scanned)
+                sets = [_mask(i, part.n_triangles) for i in next(scanned)]
                 if cache is not None:
-                    cache.put(*nxt[1][:4], [_mask(i, part.n_triangles) for i in idx])
+                    cache.put(*nxt[1][:4], sets)
                 nxt = next(pending, None)
-                sets = [_mask(i, part.n_triangles) for i in idx]
             else:
                 sets = cache.get(*key(s, view), part.n_triangles)
                 if sets is None:                    # the file went bad since it was listed: scan again
