@@ -18,19 +18,10 @@ A script that calls the library with ``workers`` > 1 needs Python's usual ``if _
 from __future__ import annotations
 
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterator, Sequence
 
 _SHARED = None
-
-
-def default_workers() -> int:
-    """The cores this process may use (``os.sched_getaffinity`` where there is one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _init(init: Callable, init_args: tuple) -> None:
