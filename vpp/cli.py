@@ -217,26 +217,46 @@ def cmd_plan(args) -> int:
         from vpp.planning.whatif import default_cache_dir
 
         cache_dir = args.cache or default_cache_dir()
-    result = plan(part, roi, scanner, coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
-                  redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
-                  exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
-                  holdout=args.holdout if args.robust else 0, cache_dir=cache_dir, robot=robot,
-                  refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
-                  predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
-                  leave_one_out=not args.no_leave_one_out)
+    if args.setups < 1:
+        raise ConfigError(f"--setups must be ≥ 1, got {args.setups}")
+    if args.setups > 1 and robot is None:
+        raise ConfigError("--setups needs the robot cell (the part is placed on the table in it): drop --no-robot")
+    options = dict(coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
+                   redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
+                   exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
+                   holdout=args.holdout if args.robust else 0, cache_dir=cache_dir,
+                   refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
+                   predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
+                   leave_one_out=not args.no_leave_one_out)
+    if args.setups > 1:
+        from vpp.planning.setups import plan_setups
+
+        result = plan_setups(part, roi, scanner, robot=robot, max_setups=args.setups, **options)
+    else:
+        result = plan(part, roi, scanner, robot=robot, **options)
     with staged_output(args.out) as out:
         result.save(out / "plan.json")
         write_report(out, part, scanner, result, roi.mask(part))
+        for k, sub in enumerate(result.setup_plans, 1):   # each setup's own plan, for the robot cell
+            (out / f"setup-{k}").mkdir()
+            sub.save(out / f"setup-{k}" / "plan.json")
+            write_report(out / f"setup-{k}", part, scanner, sub, roi.mask(part))
     for spec in result.specs:
-        line = f"{spec['name']}: {spec['status']}"
+        line = f"{spec['name']}: {spec['status']}" + (f" (setup {spec['setup']})" if "setup" in spec else "")
         if spec.get("reason"):
             line += f" ({spec['reason']})"
         print(line)
     robot_poses = result.robot_poses
-    print(f"{robot_poses} poses" + (f" ({len(result.poses)} scans)" if robot_poses != len(result.poses) else "")
-          + f"; wrote {args.out}/plan.json and report.html")
+    n_setups = f" in {len(result.setup_plans)} setups" if result.setup_plans else ""
+    print(f"{robot_poses} poses{n_setups}" + (f" ({len(result.poses)} scans)" if robot_poses != len(result.poses) else "")
+          + f"; wrote {args.out}/plan.json and report.html"
+          + (f", and each setup's in {args.out}/setup-N/" if result.setup_plans else ""))
     if not result.ok:
-        print(f"vpp plan: error: {args.roi}: not every specification can be met (see above)", file=sys.stderr)
+        hint = ""
+        if (args.setups == 1 and robot is not None
+                and any(s["status"] == "unreachable" for s in result.specs)):
+            hint = "; a face on the table or turned away may be seen in a second setup: --setups 2"
+        print(f"vpp plan: error: {args.roi}: not every specification can be met (see above){hint}", file=sys.stderr)
         return 2
     return 0
 
@@ -453,6 +473,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default +z: as in the CAD)")
     p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
                    help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
+    p.add_argument("--setups", type=int, default=1, metavar="N",
+                   help="plan up to N setups: the specs the part as placed leaves unmet (a face on the table, "
+                        "or facing away) planned with the part laid on another face, chosen by what its "
+                        "reachable poses can see; plan.json holds every setup's poses, setup-K/ each one's "
+                        "own plan (default 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder (plan.json, report.html, pictures)")
     p.set_defaults(func=cmd_plan)

@@ -85,6 +85,7 @@ class Plan:
     inputs: dict
     covered: dict[str, np.ndarray] = field(default_factory=dict)  # model → (T,) bool union
     candidates: int = 0
+    setup_plans: list["Plan"] = field(default_factory=list)  # a plan over setups: each setup's own
 
     @property
     def ok(self) -> bool:
@@ -93,6 +94,8 @@ class Plan:
     @property
     def robot_poses(self) -> int:
         """Robot poses: consecutive scans from the same pose (several exposures) count once."""
+        if self.setup_plans:
+            return sum(p.robot_poses for p in self.setup_plans)
         return len(robot_visits([p.T_part_scanner for p in self.poses]))
 
     def to_dict(self) -> dict:
@@ -160,41 +163,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
-    # A part placed turned (robot.T_base_part with a rotation: laid on another face, or yawed)
-    # is planned in its placed frame, where the table is below and the sphere cap above, and its
-    # poses are turned back into the part's own frame at the end (the joints are the same).
-    turn = None
-    placement = None if robot is None else np.array(robot.T_base_part, float)  # the joints are for it
-    if robot is not None and not np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
-        turn = np.eye(4)
-        turn[:3, :3] = robot.T_base_part[:3, :3]
-        from dataclasses import replace
-
-        from vpp.simulation.linalg import transform
-
-        part = replace(part, vertices=np.ascontiguousarray(transform(part.vertices, turn)))
-        moved = np.eye(4)
-        moved[:3, 3] = robot.T_base_part[:3, 3]
-        robot = robot.placed_at(moved)
+    part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    options = dict(candidate_options or {})
-    if coverage == "fov":
-        options.setdefault("exposures_us", (float(scanner.sensor.exposure_default_us),))
-    cands = generate_candidates(part, scanner, roi_mask, seed=seed, **options)
-    say(f"{len(cands)} candidate scans ({len({c.view for c in cands})} poses) after collision checks")
-    joints: dict[int, np.ndarray] = {}
-    if robot is not None and cands:
-        views = sorted({c.view for c in cands})
-        first = {c.view: c for c in reversed(cands)}
-        ok, q = robot.reachable([first[v].T_part_scanner for v in views])
-        reach = {v: bool(o) for v, o in zip(views, ok)}
-        joints = {v: qq for v, qq, o in zip(views, q, ok) if o}
-        out_of_reach = [c for c in cands if not reach[c.view]]
-        cands = [c for c in cands if reach[c.view]]
-        say(f"{len(cands)} candidates reachable by the robot")
-    else:
-        out_of_reach = []
+    cands, joints, out_of_reach = reachable_candidates(part, scanner, roi_mask, robot, coverage, seed,
+                                                       candidate_options, say)
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
                         predictor=predictor, progress=say, terms=terms, workers=workers) if cands else None
     req = face_requirements(roi)
@@ -338,6 +311,54 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         solver["part_in_base"] = placement.tolist()
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
+
+
+def placed(part: Part, robot):
+    """The part in the frame it is planned in, and the robot for it: a part placed turned
+    (``robot.T_base_part`` with a rotation: laid on another face, or yawed) is planned in its
+    placed frame, where the table is below and the sphere cap above, and its poses are turned
+    back into the part's own frame at the end (the joints are the same).
+
+    Returns ``(part, robot, turn, placement)``: the part (vertices turned where ``turn`` is not
+    None), the robot with the placement's translation only, ``turn`` (4×4) or None, and the
+    placement ``T_base_part`` the joints are for (None without a robot)."""
+    placement = None if robot is None else np.array(robot.T_base_part, float)
+    if robot is None or np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
+        return part, robot, None, placement
+    from dataclasses import replace
+
+    from vpp.simulation.linalg import transform
+
+    turn = np.eye(4)
+    turn[:3, :3] = robot.T_base_part[:3, :3]
+    part = replace(part, vertices=np.ascontiguousarray(transform(part.vertices, turn)))
+    moved = np.eye(4)
+    moved[:3, 3] = robot.T_base_part[:3, 3]
+    return part, robot.placed_at(moved), turn, placement
+
+
+def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, robot, coverage: str, seed: int,
+                         candidate_options: dict | None, say: Callable[[str], None]):
+    """The candidate scans of ``roi_mask`` on the (placed) part that the robot reaches:
+    ``(candidates, joints {view: (6,) rad}, out_of_reach candidates)``. FOV-only candidates are
+    scanned at the scanner's default exposure unless ``candidate_options`` names exposures (see
+    the module docstring)."""
+    options = dict(candidate_options or {})
+    if coverage == "fov":
+        options.setdefault("exposures_us", (float(scanner.sensor.exposure_default_us),))
+    cands = generate_candidates(part, scanner, roi_mask, seed=seed, **options)
+    say(f"{len(cands)} candidate scans ({len({c.view for c in cands})} poses) after collision checks")
+    if robot is None or not cands:
+        return cands, {}, []
+    views = sorted({c.view for c in cands})
+    first = {c.view: c for c in reversed(cands)}
+    ok, q = robot.reachable([first[v].T_part_scanner for v in views])
+    reach = {v: bool(o) for v, o in zip(views, ok)}
+    joints = {v: qq for v, qq, o in zip(views, q, ok) if o}
+    out_of_reach = [c for c in cands if not reach[c.view]]
+    cands = [c for c in cands if reach[c.view]]
+    say(f"{len(cands)} candidates reachable by the robot")
+    return cands, joints, out_of_reach
 
 
 def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views: int = 400) -> dict[int, float]:

@@ -90,6 +90,13 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     (out_dir / "coverage.png").write_bytes(png)
     b64 = base64.b64encode(png).decode("ascii")
     e = html.escape
+    setup_imgs = []                # a plan over setups: the part as it lies in each, with that setup's poses
+    for k, sub in enumerate(getattr(plan, "setup_plans", None) or [], 1):
+        d, u = view_frame(sub.solver.get("part_in_base"))
+        shot = overview_picture(part, scanner, colors, [p.T_part_scanner for p in sub.poses], direction=d, up=u)
+        setup_imgs.append(f"<h3>Setup {k}: {e(str(plan.solver['setups'][k - 1]['part_up']))} axis up, "
+                          f"{sub.robot_poses} robot poses</h3><img alt='setup {k}' src='data:image/png;base64,"
+                          f"{base64.b64encode(_png(shot)).decode('ascii')}'>")
     rows = []
     robust = plan.solver.get("robust")
     for s in plan.specs:
@@ -108,15 +115,20 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
             if low and badge == "ok":
                 badge = "at-risk"
                 note = f"faces {', '.join(low)} below {s['required_coverage']:.0%} in the worst what-if setup"
+        if "setup" in s:
+            note = f"setup {s['setup']}" + (f"; {note}" if note else "")
         rows.append(f"<tr class='{badge}'><td>{e(s['name'])}</td><td>{e(', '.join(map(str, s['faces'])))}</td>"
                     f"<td>{s['required_coverage']:.0%}</td>" + "".join(f"<td>{e(c)}</td>" for c in cells)
                     + f"<td>{e(s['status'])}{'<br><small>' + e(note) + '</small>' if note else ''}</td></tr>")
+    setups = plan.solver.get("setups") or []
+    setup_of = {i: st["setup"] for st in setups for i in st["poses"]}
     pose_rows = []
     for i, p in enumerate(plan.poses, 1):
         t = p.T_part_scanner[:3, 3]
         axis = p.T_part_scanner[:3, 2]
         joints = ", ".join(f"{q:.1f}" for q in p.joints_deg) if p.joints_deg is not None else "—"
-        pose_rows.append(f"<tr><td>{i}</td><td>{t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}</td>"
+        pose_rows.append(f"<tr><td>{i}</td>" + (f"<td>{setup_of.get(i - 1, '')}</td>" if setups else "")
+                         + f"<td>{t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}</td>"
                          f"<td>{axis[0]:.3f}, {axis[1]:.3f}, {axis[2]:.3f}</td><td>{p.exposure_us:.0f}</td>"
                          f"<td>{joints}</td></tr>")
     solver = plan.solver
@@ -132,6 +144,12 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     if held:
         robust_line += (f" On {held['setups']} what-if setup{'s' if held['setups'] != 1 else ''} it was not made with, the plan meets every "
                         f"requirement in {held['met']} ({held['share']:.0%}).")
+    setups_line = ""
+    if setups:
+        setups_line = (f" The part is fixtured {len(setups)} times: " + "; ".join(
+            f"setup {st['setup']} with its {st['part_up']} axis up, poses "
+            f"{st['poses'][0] + 1}–{st['poses'][-1] + 1}" if st["poses"] else f"setup {st['setup']} ({st['part_up']} up), no pose"
+            for st in setups) + " (each setup's own plan and report in setup-N/; positions in the part's frame).")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
@@ -145,16 +163,17 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ backg
 <p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
 solver {e(str(solver.get('status')))}, objective {solver.get('objective')}, bound {solver.get('bound')},
 gap {solver.get('gap')}, {solver.get('seconds_total', 0):.1f} s in all.
-Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}</p>
+Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}{setups_line}</p>
 <p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
 <span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
 <img id="coverage" alt="part coloured by predicted coverage with the poses as frusta" src="data:image/png;base64,{b64}">
+{''.join(setup_imgs)}
 <h2>Specifications</h2>
 <table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th>{robust_th}<th>status</th></tr>
 {''.join(rows)}</table>
 <h2>Poses (scanning order)</h2>
-<table><tr><th>#</th><th>position (mm)</th><th>viewing axis</th><th>exposure (µs)</th><th>joints (°)</th></tr>
+<table><tr><th>#</th>{'<th>setup</th>' if setups else ''}<th>position (mm)</th><th>viewing axis</th><th>exposure (µs)</th><th>joints (°)</th></tr>
 {''.join(pose_rows)}</table>
 </body></html>
 """

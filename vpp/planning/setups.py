@@ -1,0 +1,185 @@
+"""Plans over several setups: the part re-fixtured on another face for the specs one setup leaves.
+
+A part rests on the table on one of its faces, and what lies on the table (or faces it, or faces
+away from the robot) no pose of that setup sees. A machined part's specifications are often on
+every side (NIST FTC 06: datum A on one side, 14 of its 27 specs on the others), so the plan a
+metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
+
+1. Setup 1 is the placement given (``robot.T_base_part``), planned for every spec by
+   :func:`vpp.planning.plan.plan` with the chosen coverage model.
+2. While specs are left unmet and fewer than ``max_setups`` setups are planned, each placement
+   not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
+   first setup's yaw, resting on the same table: its lowest point at the first placement's lowest
+   point, its footprint centred where the first one was) is screened by theoretical visibility: for
+   each unmet spec, can the reachable candidates of that placement give every face of the spec
+   its requirement (:func:`achievable`)? The placement that can meet the most unmet specs (then
+   the most of their area) becomes the next setup, planned for those specs with the chosen model.
+   Screening by visibility is cheap (one Embree query per view) and an upper bound of what any
+   model acquires, so a placement it rejects cannot meet the spec under the chosen model either;
+   one it accepts is then planned, and checked, under that model.
+3. A spec is measured in one setup, datums included (re-fixturing between a feature and its
+   datum would add the fixture's repeatability to the tolerance): its entry comes from the first
+   setup that meets it, else from the last one that tried.
+
+The result is one :class:`vpp.planning.plan.Plan` in DESIGN's plan.json format: the setups' poses
+in scanning order, setup after setup, each ``T_part_scanner`` in the part's own frame and its
+joints for its own setup; ``solver["setups"]`` says which poses and specs belong to which setup
+and where the part lies (``part_in_base``, ``part_up``); each spec names its ``setup`` (1-based).
+``setup_plans`` holds each setup's own plan (what the robot cell runs between two re-fixturings).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from vpp.planning.plan import Plan, face_requirements, placed, plan, reachable_candidates
+from vpp.planning.reach import AXES, Robot, part_placement
+from vpp.simulation.part import Part
+from vpp.simulation.scanner import Scanner
+
+
+def resting_placement(part: Part, like: np.ndarray, up: str, yaw_deg: float = 0.0) -> np.ndarray:
+    """``T_base_part`` of ``part`` with axis ``up`` pointing up (then turned ``yaw_deg``), lying
+    on the table where the placement ``like`` has it: the lowest point at ``like``'s lowest
+    point, the centre of the footprint (the bounding box in x, y) where ``like`` puts it."""
+    T = part_placement((0.0, 0.0, 0.0), up, yaw_deg)
+
+    def box(M):
+        v = part.vertices @ M[:3, :3].T + M[:3, 3]
+        return v.min(axis=0), v.max(axis=0)
+
+    lo0, hi0 = box(np.asarray(like, float))
+    lo, hi = box(T)
+    T[:3, 3] = [(lo0[0] + hi0[0] - lo[0] - hi[0]) / 2, (lo0[1] + hi0[1] - lo[1] - hi[1]) / 2, lo0[2] - lo[2]]
+    return T
+
+
+def achievable(part: Part, roi, scanner: Scanner, robot: Robot, seed: int = 0,
+               candidate_options: dict | None = None) -> dict[int, float]:
+    """Face → the share of its area that the reachable candidates of this placement together
+    see (theoretical visibility): the most any plan of that setup can acquire of it."""
+    from vpp.planning.matrix import coverage_matrix, face_coverage
+
+    part, robot, _, _ = placed(part, robot)
+    mask = roi.mask(part)
+    cands, _, _ = reachable_candidates(part, scanner, mask, robot, "fov", seed, candidate_options, lambda m: None)
+    faces = sorted(face_requirements(roi))
+    if not cands:
+        return {f: 0.0 for f in faces}
+    A = coverage_matrix(part, scanner, cands, mask, "fov", seed=seed)
+    seen = np.zeros(part.n_triangles, bool)
+    seen[np.flatnonzero(mask)[np.unique(A.indices)]] = True
+    return face_coverage(part, seen, faces)
+
+
+def _meets(spec, share: dict[int, float]) -> bool:
+    return all(share.get(int(f), 0.0) + 1e-9 >= spec.required_coverage for f in spec.faces + spec.datums)
+
+
+def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | None = None, max_setups: int = 2,
+                progress: Callable[[str], None] | None = None, **options) -> Plan:
+    """Plan ``roi`` over at most ``max_setups`` setups of the part (see the module docstring).
+    ``robot``: the first setup's cell (default :class:`vpp.planning.reach.Robot`); ``options``
+    go to :func:`vpp.planning.plan.plan` for every setup (``coverage``, ``seed``, ...)."""
+    from dataclasses import replace
+
+    if max_setups < 1:
+        raise ValueError(f"max_setups must be ≥ 1, got {max_setups}")
+    scanner = scanner or Scanner.preset()
+    robot = robot or Robot()
+    say = progress or (lambda m: None)
+    seed = int(options.get("seed", 0))
+    t0 = time.perf_counter()
+    first = np.array(robot.T_base_part, float)
+    up_of = {0: _up_axis(first)}
+    turned = first[:3, :3] @ part_placement((0.0, 0.0, 0.0), up_of[0])[:3, :3].T   # the yaw about the vertical
+    yaw = float(np.degrees(np.arctan2(turned[1, 0], turned[0, 0])))
+    tried = [first]
+    say(f"setup 1: the part as placed ({up_of[0]} up)")
+    plans = [plan(part, roi, scanner, robot=robot, progress=_prefixed(say, 1), **options)]
+    where = [first]
+    spec_setup = {s["name"]: 0 for s in plans[0].specs}
+    met = {s["name"] for s in plans[0].specs if s["status"] == "ok"}
+    free = {up: resting_placement(part, first, up, yaw) for up in AXES}
+    free = {up: T for up, T in free.items() if not any(np.allclose(T[:3, :3], t[:3, :3], atol=1e-9) for t in tried)}
+    screened_out: list[str] = []             # the placements screened that could meet none of the specs left
+    while len(plans) < max_setups and len(met) < len(roi.specs) and free:
+        unmet = [s for s in roi.specs if s.name not in met]
+        screened = {}
+        for up, T in free.items():
+            share = achievable(part, roi, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
+            ok = [s for s in unmet if _meets(s, share)]
+            area = sum(share.get(int(f), 0.0) for s in unmet for f in s.faces + s.datums)
+            screened[up] = (len(ok), area, ok)
+            say(f"setup {len(plans) + 1}?: {up} up could meet {len(ok)} of the {len(unmet)} specs left (visibility)")
+        up = max(screened, key=lambda u: screened[u][:2])
+        if not screened[up][0]:
+            say(f"no other placement can meet the {len(unmet)} specs left")
+            screened_out = sorted(free)
+            break
+        T = free.pop(up)
+        k = len(plans) + 1
+        sub = replace(roi, specs=tuple(screened[up][2]))
+        say(f"setup {k}: the part with {up} up, for {', '.join(s.name for s in sub.specs)}")
+        p = plan(part, sub, scanner, robot=robot.placed_at(T), progress=_prefixed(say, k), **options)
+        plans.append(p)
+        where.append(T)
+        up_of[k - 1] = up
+        for s in p.specs:
+            spec_setup[s["name"]] = k - 1
+            if s["status"] == "ok":
+                met.add(s["name"])
+    out = _combine(roi, plans, where, up_of, spec_setup, time.perf_counter() - t0)
+    for s in out.specs:
+        if s["status"] != "ok" and screened_out:
+            s["reason"] = (s.get("reason", "") + f"; nor can any other setup of the part (with "
+                           f"{', '.join(screened_out)} up) meet it, by theoretical visibility").lstrip("; ")
+    return out
+
+
+def _up_axis(T: np.ndarray) -> str:
+    """The part axis that points up under placement ``T``."""
+    col = np.asarray(T, float)[2, :3]          # base z expressed in the part frame
+    i = int(np.argmax(np.abs(col)))
+    return ("+" if col[i] > 0 else "-") + "xyz"[i]
+
+
+def _prefixed(say, k):
+    return lambda m: say(f"setup {k}: {m}")
+
+
+def _combine(roi, plans: list[Plan], where, up_of, spec_setup, seconds: float) -> Plan:
+    """One plan of the setups' plans (the module docstring's format)."""
+    poses, setups, start = [], [], 0
+    for k, (p, T) in enumerate(zip(plans, where)):
+        poses += p.poses
+        setups.append({"setup": k + 1, "part_in_base": np.asarray(T).tolist(), "part_up": up_of[k],
+                       "poses": list(range(start, start + len(p.poses))), "robot_poses": p.robot_poses,
+                       "specs": [s["name"] for s in p.specs], "solver": p.solver})
+        start += len(p.poses)
+    by_name = {}
+    for k, p in enumerate(plans):
+        for s in p.specs:
+            by_name.setdefault(s["name"], {})[k] = s
+    specs = []
+    for s in roi.specs:
+        entries = by_name[s.name]
+        k = next((k for k in sorted(entries) if entries[k]["status"] == "ok"), spec_setup[s.name])
+        specs.append(dict(entries[k], setup=k + 1))
+    statuses = [p.solver.get("status") for p in plans]
+    solver = {"status": next((st for st in statuses if st != "optimal"), "optimal"),
+              "objective": sum(float(p.solver["objective"] or 0) for p in plans),
+              "bound": (sum(float(p.solver["bound"]) for p in plans)
+                        if all(p.solver.get("bound") is not None for p in plans) else None),
+              "gap": max((float(p.solver["gap"]) for p in plans if p.solver.get("gap") is not None), default=None),
+              "seconds": sum(float(p.solver.get("seconds") or 0) for p in plans),
+              "robot_poses": sum(p.robot_poses for p in plans), "setups": setups, "seconds_total": seconds}
+    covered = {}
+    for p in plans:
+        for m, c in p.covered.items():
+            covered[m] = covered.get(m, np.zeros(len(c), bool)) | c
+    return Plan(poses, specs, plans[0].coverage_model, solver, dict(plans[0].inputs, setups=len(plans)), covered,
+                sum(p.candidates for p in plans), setup_plans=plans)
