@@ -147,7 +147,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
-         holdout: int = 0, leave_one_out: bool = True, workers: int = 1) -> Plan:
+         holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -157,7 +157,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     its first-time-right rate from setups it has not seen). ``leave_one_out``: the leave-one-setup-out
     estimate under ``robust`` (K more set covers; ``solver["robust"]["leave_one_out"]``).
     ``workers``: the simulated or learned coverage matrix and the what-if scans in that many
-    processes (:mod:`vpp.parallel`), the same plan as one."""
+    processes (:mod:`vpp.parallel`), the same plan as one. ``candidate_roi``: the ROI whose faces
+    the candidate poses are generated around (default ``roi``; :mod:`vpp.planning.setups` plans a
+    setup for some specs from the candidates it screened for more)."""
     from vpp.planning.setcover import group_coverage, solve
 
     scanner = scanner or Scanner.preset()
@@ -166,7 +168,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    cands, joints, out_of_reach = reachable_candidates(part, scanner, roi_mask, robot, coverage, seed,
+    cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
+    cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
                         predictor=predictor, progress=say, terms=terms, workers=workers) if cands else None

@@ -11,9 +11,10 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
    not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
    first setup's yaw, resting on the same table: its lowest point at the first placement's lowest
    point, its footprint centred where the first one was) is screened by theoretical visibility: for
-   each unmet spec, can the reachable candidates of that placement give every face of the spec
-   its requirement (:func:`achievable`)? The placement that can meet the most unmet specs (then
-   the most of their area) becomes the next setup, planned for those specs with the chosen model.
+   each unmet spec, can the reachable candidates of that placement (those generated for the specs
+   left) give every face of the spec its requirement (:func:`achievable`)? The placement that can
+   meet the most unmet specs (then the most of their area) becomes the next setup, planned for
+   those specs with the chosen model, from the same candidates.
    Screening by visibility is cheap (one Embree query per view) and an upper bound of what any
    model acquires, so a placement it rejects cannot meet the spec under the chosen model either;
    one it accepts is then planned, and checked, under that model.
@@ -83,7 +84,8 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
                 progress: Callable[[str], None] | None = None, **options) -> Plan:
     """Plan ``roi`` over at most ``max_setups`` setups of the part (see the module docstring).
     ``robot``: the first setup's cell (default :class:`vpp.planning.reach.Robot`); ``options``
-    go to :func:`vpp.planning.plan.plan` for every setup (``coverage``, ``seed``, ...)."""
+    go to :func:`vpp.planning.plan.plan` for every setup (``coverage``, ``seed``, ...;
+    ``max_poses`` then bounds each setup's poses)."""
     from dataclasses import replace
 
     if max_setups < 1:
@@ -108,9 +110,10 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     screened_out: list[str] = []             # the placements screened that could meet none of the specs left
     while len(plans) < max_setups and len(met) < len(roi.specs) and free:
         unmet = [s for s in roi.specs if s.name not in met]
+        left = replace(roi, specs=tuple(unmet))
         screened = {}
         for up, T in free.items():
-            share = achievable(part, roi, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
+            share = achievable(part, left, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
             ok = [s for s in unmet if _meets(s, share)]
             area = sum(share.get(int(f), 0.0) for s in unmet for f in s.faces + s.datums)
             screened[up] = (len(ok), area, ok)
@@ -124,7 +127,10 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
         k = len(plans) + 1
         sub = replace(roi, specs=tuple(screened[up][2]))
         say(f"setup {k}: the part with {up} up, for {', '.join(s.name for s in sub.specs)}")
-        p = plan(part, sub, scanner, robot=robot.placed_at(T), progress=_prefixed(say, k), **options)
+        # from the candidates screened (those of every spec left), so that what the screening
+        # found visible is what this setup's plan can choose from
+        p = plan(part, sub, scanner, robot=robot.placed_at(T), progress=_prefixed(say, k), candidate_roi=left,
+                 **options)
         plans.append(p)
         where.append(T)
         up_of[k - 1] = up
