@@ -9,7 +9,7 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
    :func:`vpp.planning.plan.plan` with the chosen coverage model.
 2. While specs are left unmet and fewer than ``max_setups`` setups are planned, each placement
    not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
-   first setup's yaw, resting on the same table: its lowest point at the first placement's lowest
+   first setup's yaw and half a turn from it, resting on the same table: its lowest point at the first placement's lowest
    point, its footprint centred where the first one was) is screened by theoretical visibility: for
    each unmet spec, can the reachable candidates of that placement (those generated for the specs
    left) give every face of the spec its requirement (:func:`achievable`)? The placement that can
@@ -25,7 +25,7 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
 The result is one :class:`vpp.planning.plan.Plan` in DESIGN's plan.json format: the setups' poses
 in scanning order, setup after setup, each ``T_part_scanner`` in the part's own frame and its
 joints for its own setup; ``solver["setups"]`` says which poses and specs belong to which setup
-and where the part lies (``part_in_base``, ``part_up``); each spec names its ``setup`` (1-based).
+and where the part lies (``part_in_base``, ``part_up``, ``turn_deg`` about the vertical from setup 1's yaw); each spec names its ``setup`` (1-based).
 ``setup_plans`` holds each setup's own plan (what the robot cell runs between two re-fixturings).
 """
 
@@ -96,44 +96,47 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     seed = int(options.get("seed", 0))
     t0 = time.perf_counter()
     first = np.array(robot.T_base_part, float)
-    up_of = {0: _up_axis(first)}
-    turned = first[:3, :3] @ part_placement((0.0, 0.0, 0.0), up_of[0])[:3, :3].T   # the yaw about the vertical
+    up_of = {0: (_up_axis(first), 0.0)}
+    turned = first[:3, :3] @ part_placement((0.0, 0.0, 0.0), up_of[0][0])[:3, :3].T   # the yaw about the vertical
     yaw = float(np.degrees(np.arctan2(turned[1, 0], turned[0, 0])))
     tried = [first]
-    say(f"setup 1: the part as placed ({up_of[0]} up)")
+    say(f"setup 1: the part as placed ({up_of[0][0]} up)")
     plans = [plan(part, roi, scanner, robot=robot, progress=_prefixed(say, 1), **options)]
     where = [first]
     spec_setup = {s["name"]: 0 for s in plans[0].specs}
     met = {s["name"] for s in plans[0].specs if s["status"] == "ok"}
-    free = {up: resting_placement(part, first, up, yaw) for up in AXES}
-    free = {up: T for up, T in free.items() if not any(np.allclose(T[:3, :3], t[:3, :3], atol=1e-9) for t in tried)}
+    # each axis up, at the first setup's yaw and half a turn from it (a side that faced away
+    # from the robot then faces it)
+    free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG}
+    free = {k: T for k, T in free.items() if not any(np.allclose(T[:3, :3], t[:3, :3], atol=1e-9) for t in tried)}
     screened_out: list[str] = []             # the placements screened that could meet none of the specs left
     while len(plans) < max_setups and len(met) < len(roi.specs) and free:
         unmet = [s for s in roi.specs if s.name not in met]
         left = replace(roi, specs=tuple(unmet))
         screened = {}
-        for up, T in free.items():
+        for key, T in free.items():
             share = achievable(part, left, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
             ok = [s for s in unmet if _meets(s, share)]
             area = sum(share.get(int(f), 0.0) for s in unmet for f in s.faces + s.datums)
-            screened[up] = (len(ok), area, ok)
-            say(f"setup {len(plans) + 1}?: {up} up could meet {len(ok)} of the {len(unmet)} specs left (visibility)")
-        up = max(screened, key=lambda u: screened[u][:2])
-        if not screened[up][0]:
+            screened[key] = (len(ok), area, ok)
+            say(f"setup {len(plans) + 1}?: {_label(key)} could meet {len(ok)} of the {len(unmet)} specs left "
+                "(visibility)")
+        key = max(screened, key=lambda u: screened[u][:2])
+        if not screened[key][0]:
             say(f"no other placement can meet the {len(unmet)} specs left")
-            screened_out = sorted(free)
+            screened_out = sorted({up for up, _ in free})
             break
-        T = free.pop(up)
+        T = free.pop(key)
         k = len(plans) + 1
-        sub = replace(roi, specs=tuple(screened[up][2]))
-        say(f"setup {k}: the part with {up} up, for {', '.join(s.name for s in sub.specs)}")
+        sub = replace(roi, specs=tuple(screened[key][2]))
+        say(f"setup {k}: the part {_label(key)}, for {', '.join(s.name for s in sub.specs)}")
         # from the candidates screened (those of every spec left), so that what the screening
         # found visible is what this setup's plan can choose from
         p = plan(part, sub, scanner, robot=robot.placed_at(T), progress=_prefixed(say, k), candidate_roi=left,
                  **options)
         plans.append(p)
         where.append(T)
-        up_of[k - 1] = up
+        up_of[k - 1] = key
         for s in p.specs:
             spec_setup[s["name"]] = k - 1
             if s["status"] == "ok":
@@ -144,6 +147,15 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
             s["reason"] = (s.get("reason", "") + f"; nor can any other setup of the part (with "
                            f"{', '.join(screened_out)} up) meet it, by theoretical visibility").lstrip("; ")
     return out
+
+
+#: turns about the vertical tried for each axis up, from the first setup's yaw
+TURNS_DEG = (0.0, 180.0)
+
+
+def _label(key) -> str:
+    up, turn = key
+    return f"{up} up" + (f", turned {turn:g}°" if turn else "")
 
 
 def _up_axis(T: np.ndarray) -> str:
@@ -162,7 +174,8 @@ def _combine(roi, plans: list[Plan], where, up_of, spec_setup, seconds: float) -
     poses, setups, start = [], [], 0
     for k, (p, T) in enumerate(zip(plans, where)):
         poses += p.poses
-        setups.append({"setup": k + 1, "part_in_base": np.asarray(T).tolist(), "part_up": up_of[k],
+        setups.append({"setup": k + 1, "part_in_base": np.asarray(T).tolist(), "part_up": up_of[k][0],
+                       "turn_deg": up_of[k][1],
                        "poses": list(range(start, start + len(p.poses))), "robot_poses": p.robot_poses,
                        "specs": [s["name"] for s in p.specs], "solver": p.solver})
         start += len(p.poses)
