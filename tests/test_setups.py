@@ -82,6 +82,15 @@ def test_a_face_on_the_table_is_planned_in_a_second_setup(box, two_setups):
                 assert box.areas[seen & m].sum() >= spec.required_coverage * box.areas[m].sum() - 1e-6
 
 
+def test_library_call_with_setups(box, two_setups):
+    import vpp
+
+    roi, p = two_setups
+    again = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, setups=3)
+    assert again.to_dict() == p.to_dict() | {"solver": again.solver}  # same inputs, same plan
+    assert [st["poses"] for st in again.solver["setups"]] == [st["poses"] for st in p.solver["setups"]]
+
+
 def test_one_setup_is_the_plan_as_placed(box):
     roi = parse_roi(SPECS, box)
     one = plan_setups(box, roi, Scanner.preset(), max_setups=1, coverage="fov", candidate_options=OPTS)

@@ -20,8 +20,10 @@ def plan(part, roi, scanner=None, **options):
     mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
     ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). Other options go to :func:`vpp.planning.plan.plan` (``coverage``, ``max_poses``,
-    ``robot``, ``refine``, ``seed``, ...). Returns a :class:`vpp.planning.plan.Plan`; its
-    ``save(path)`` writes plan.json.
+    ``robot``, ``refine``, ``seed``, ...); ``setups=N`` (N ≥ 2) plans up to N setups of the part
+    (:func:`vpp.planning.setups.plan_setups`, ``vpp plan --setups``). Returns a
+    :class:`vpp.planning.plan.Plan`; its ``save(path)`` writes plan.json (and with several setups
+    ``setup_plans`` holds each setup's own plan).
     """
     from pathlib import Path
 
@@ -41,4 +43,9 @@ def plan(part, roi, scanner=None, **options):
         from vpp.coverage.predict import load_predictor
 
         options["predictor"] = load_predictor(options.pop("model", None))
+    setups = int(options.pop("setups", 1))
+    if setups > 1:
+        from vpp.planning.setups import plan_setups
+
+        return plan_setups(part, roi, scanner, max_setups=setups, **options)
     return _plan(part, roi, scanner, **options)
