@@ -45,15 +45,16 @@ def predict(part, scanner, config, checkpoint, seed: int = 0):
     return predict_exposures(part, scanner, config, [config.exposure_us], checkpoint, seed)[0]
 
 
-def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int = 0):
+def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int = 0, visible=None):
     """:func:`predict` of one pose at each of ``exposures_us``; the pose is traced once
     (:func:`vpp.coverage.features.features_exposures`), and the exposures share one voxel grid and
     one network pass (E feature sets on the same sites, :class:`vpp.coverage.sparse.SparseTensor`):
-    the same probabilities as one pass per exposure, up to float rounding."""
+    the same probabilities as one pass per exposure, up to float rounding. ``visible``: the
+    configuration's theoretically visible triangles when the caller has them already."""
     from vpp.coverage.features import features_exposures
 
-    return predict_features(features_exposures(part, scanner, config, exposures_us, seed=seed), checkpoint,
-                            part.n_triangles)
+    return predict_features(features_exposures(part, scanner, config, exposures_us, seed=seed, mask=visible),
+                            checkpoint, part.n_triangles)
 
 
 def predict_features(fs, checkpoint, n_triangles: int):
@@ -102,9 +103,10 @@ def load_predictor(path=None, seed: int = 0):
     def predictor(part, scanner, config):
         return predict(part, scanner, config, ck, seed)[2]
 
-    def exposures(part, scanner, config, exposures_us):
-        """The covered masks of one pose at several exposures, traced once."""
-        return [r[2] for r in predict_exposures(part, scanner, config, exposures_us, ck, seed)]
+    def exposures(part, scanner, config, exposures_us, visible=None):
+        """The covered masks of one pose at several exposures, traced once (``visible``: its
+        theoretically visible triangles, when known)."""
+        return [r[2] for r in predict_exposures(part, scanner, config, exposures_us, ck, seed, visible)]
 
     predictor.exposures = exposures
 

@@ -83,7 +83,11 @@ def _view_coverage(shared: dict, task) -> list[np.ndarray]:
     part, scanner, roi_mask, model = shared["part"], shared["scanner"], shared["roi"], shared["model"]
     view, cands = task
     cfg = cands[0].config()
-    vis = visible(part, scanner, cfg, mask=roi_mask)   # only ROI triangles count here
+    predictor = shared["predictor"]
+    # only ROI triangles count here; the learned features need every visible triangle, found once
+    everything = model == "learned" and hasattr(predictor, "exposures")
+    seen = visible(part, scanner, cfg) if everything else None
+    vis = seen & roi_mask if everything else visible(part, scanner, cfg, mask=roi_mask)
     exposures = [c.exposure_us for c in cands]
     if model == "fov":
         return [vis] * len(cands)
@@ -92,9 +96,8 @@ def _view_coverage(shared: dict, task) -> list[np.ndarray]:
     if model == "simulated":
         scans = shared["vs"].scan_exposures(part, cfg, exposures)
         return covered_triangles_sets(part, [cfg.to_part(s.points) for s in scans], mask=vis & roi_mask)
-    predictor = shared["predictor"]
-    if hasattr(predictor, "exposures"):  # one trace for all exposures of the view
-        return [np.asarray(c, bool) & vis for c in predictor.exposures(part, scanner, cfg, exposures)]
+    if everything:  # one trace for all exposures of the view
+        return [np.asarray(c, bool) & vis for c in predictor.exposures(part, scanner, cfg, exposures, visible=seen)]
     return [np.asarray(predictor(part, scanner, c.config()), bool) & vis for c in cands]
 
 
