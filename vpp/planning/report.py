@@ -75,6 +75,12 @@ def _png(img: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def _placed_as(setup: dict) -> str:
+    """How a setup of ``solver["setups"]`` lays the part: "+x axis up[, turned 180°]"."""
+    turn = float(setup.get("turn_deg") or 0.0)
+    return f"{setup['part_up']} axis up" + (f", turned {turn:g}°" if turn else "")
+
+
 def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_mask: np.ndarray) -> list[str]:
     """Write report.html and coverage.png into ``out_dir``; returns the files written."""
     out_dir = Path(out_dir)
@@ -94,7 +100,7 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     for k, sub in enumerate(getattr(plan, "setup_plans", None) or [], 1):
         d, u = view_frame(sub.solver.get("part_in_base"))
         shot = overview_picture(part, scanner, colors, [p.T_part_scanner for p in sub.poses], direction=d, up=u)
-        setup_imgs.append(f"<h3>Setup {k}: {e(str(plan.solver['setups'][k - 1]['part_up']))} axis up, "
+        setup_imgs.append(f"<h3>Setup {k}: {e(_placed_as(plan.solver['setups'][k - 1]))}, "
                           f"{sub.robot_poses} robot poses</h3><img alt='setup {k}' src='data:image/png;base64,"
                           f"{base64.b64encode(_png(shot)).decode('ascii')}'>")
     rows = []
@@ -147,8 +153,8 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     setups_line = ""
     if setups:
         setups_line = (f" The part is fixtured {len(setups)} times: " + "; ".join(
-            f"setup {st['setup']} with its {st['part_up']} axis up, poses "
-            f"{st['poses'][0] + 1}–{st['poses'][-1] + 1}" if st["poses"] else f"setup {st['setup']} ({st['part_up']} up), no pose"
+            f"setup {st['setup']} with its {_placed_as(st)}, poses "
+            f"{st['poses'][0] + 1}–{st['poses'][-1] + 1}" if st["poses"] else f"setup {st['setup']} ({_placed_as(st)}), no pose"
             for st in setups) + " (each setup's own plan and report in setup-N/; positions in the part's frame).")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
