@@ -99,6 +99,23 @@ def test_one_setup_is_the_plan_as_placed(box):
     assert not one.ok and [s["status"] for s in one.specs] == [s["status"] for s in single.specs]
 
 
+def test_auto_placement_lays_the_part_where_its_specs_are_seen(box):
+    """Only the bottom is specified: as placed (z up) it lies on the table and cannot be seen;
+    `choose_first` (``--part-up auto``) screens the placements and plans the one that sees it,
+    in one setup: a plain plan whose placement no longer has the bottom down."""
+    roi = parse_roi({"specs": [{"name": "base", "type": "flatness", "faces": [2]}]}, box)
+    p = plan_setups(box, roi, Scanner.preset(), max_setups=1, choose_first=True, coverage="fov",
+                    candidate_options=OPTS)
+    assert p.ok and not p.setup_plans and p.specs[0]["predicted"]["fov"]["2"] >= 0.95
+    R = np.array(p.solver["part_in_base"])[:3, :3]
+    assert (R @ [0, 0, -1])[2] > -0.5                                    # the bottom no longer faces the table
+    # as given it would have stayed: the screening keeps the given placement on a tie
+    top = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1]}]}, box)
+    q = plan_setups(box, top, Scanner.preset(), max_setups=1, choose_first=True, coverage="fov",
+                    candidate_options=OPTS)
+    assert q.ok and np.allclose(q.solver["part_in_base"], DEFAULT_T_BASE_PART)
+
+
 def test_a_part_no_setup_can_reach_says_so(box):
     """1.5 m from the robot no placement has a reachable pose: setup 1 fails, the screening
     finds no other placement, and each spec's reason says so."""
@@ -130,6 +147,11 @@ def test_vpp_plan_setups_command(box, tmp_path, capsys):
         assert (out / f"setup-{k}" / "report.html").is_file()
     html = (out / "report.html").read_text()
     assert "fixtured 2 times" in html and html.count("data:image/png;base64,") == 3
+    bottom = tmp_path / "bottom.json"
+    bottom.write_text(json.dumps({"specs": [SPECS["specs"][1]]}))
+    assert main(["plan", str(mesh), "--roi", str(bottom), "--coverage", "fov", "--part-up", "auto",
+                 "--out", str(tmp_path / "auto"), "-q"]) == 0
+    assert not (tmp_path / "auto" / "setup-1").exists()
     bad = tmp_path / "bad"
     assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--setups", "2", "--no-robot",
                  "--out", str(bad), "-q"]) == 2

@@ -189,7 +189,8 @@ def cmd_plan(args) -> int:
         from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
 
         at = args.part_in_base if args.part_in_base else DEFAULT_T_BASE_PART[:3, 3]
-        robot = Robot(part_in_base=part_placement(at, args.part_up, args.part_yaw))
+        robot = Robot(part_in_base=part_placement(at, "+z" if args.part_up == "auto" else args.part_up,
+                                                  args.part_yaw))
     predictor = None
     if args.coverage == "learned":
         from vpp.coverage.predict import load_predictor
@@ -219,8 +220,9 @@ def cmd_plan(args) -> int:
         cache_dir = args.cache or default_cache_dir()
     if args.setups < 1:
         raise ConfigError(f"--setups must be ≥ 1, got {args.setups}")
-    if args.setups > 1 and robot is None:
-        raise ConfigError("--setups needs the robot cell (the part is placed on the table in it): drop --no-robot")
+    if (args.setups > 1 or args.part_up == "auto") and robot is None:
+        raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
+                          "it): drop --no-robot")
     options = dict(coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
                    redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
                    exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
@@ -228,10 +230,11 @@ def cmd_plan(args) -> int:
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                    predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
                    leave_one_out=not args.no_leave_one_out)
-    if args.setups > 1:
+    if args.setups > 1 or args.part_up == "auto":
         from vpp.planning.setups import plan_setups
 
-        result = plan_setups(part, roi, scanner, robot=robot, max_setups=args.setups, **options)
+        result = plan_setups(part, roi, scanner, robot=robot, max_setups=args.setups,
+                             choose_first=args.part_up == "auto", **options)
     else:
         result = plan(part, roi, scanner, robot=robot, **options)
     with staged_output(args.out) as out:
@@ -468,9 +471,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")
     p.add_argument("--part-in-base", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                    help="part origin in the robot base frame, mm (default 500 0 0)")
-    p.add_argument("--part-up", choices=("+x", "-x", "+y", "-y", "+z", "-z"), default="+z",
+    p.add_argument("--part-up", choices=("+x", "-x", "+y", "-y", "+z", "-z", "auto"), default="+z",
                    help="the part axis that points up in the cell: the part laid on another face "
-                        "(default +z: as in the CAD)")
+                        "(default +z: as in the CAD; auto: the placement whose reachable poses can see "
+                        "the most specs, of the six axes up and their half turns)")
     p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
                    help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
     p.add_argument("--setups", type=int, default=1, metavar="N",

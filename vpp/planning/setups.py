@@ -81,11 +81,13 @@ def _meets(spec, share: dict[int, float]) -> bool:
 
 
 def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | None = None, max_setups: int = 2,
-                progress: Callable[[str], None] | None = None, **options) -> Plan:
+                progress: Callable[[str], None] | None = None, choose_first: bool = False, **options) -> Plan:
     """Plan ``roi`` over at most ``max_setups`` setups of the part (see the module docstring).
     ``robot``: the first setup's cell (default :class:`vpp.planning.reach.Robot`); ``options``
     go to :func:`vpp.planning.plan.plan` for every setup (``coverage``, ``seed``, ...;
-    ``max_poses`` then bounds each setup's poses)."""
+    ``max_poses`` then bounds each setup's poses). ``choose_first``: setup 1 too is chosen by
+    the screening, among the placement given and the others (``vpp plan --part-up auto``): the
+    one that can meet the most specs, the given one on a tie."""
     from dataclasses import replace
 
     if max_setups < 1:
@@ -99,36 +101,38 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     up_of = {0: (_up_axis(first), 0.0)}
     turned = first[:3, :3] @ part_placement((0.0, 0.0, 0.0), up_of[0][0])[:3, :3].T   # the yaw about the vertical
     yaw = float(np.degrees(np.arctan2(turned[1, 0], turned[0, 0])))
-    tried = [first]
-    say(f"setup 1: the part as placed ({up_of[0][0]} up)")
-    plans = [plan(part, roi, scanner, robot=robot, progress=_prefixed(say, 1), **options)]
-    where = [first]
-    spec_setup = {s["name"]: 0 for s in plans[0].specs}
-    met = {s["name"] for s in plans[0].specs if s["status"] == "ok"}
     # each axis up, at the first setup's yaw and half a turn from it (a side that faced away
     # from the robot then faces it)
     free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG}
+    if choose_first:
+        given = {(up_of[0][0], 0.0): first}
+        others = {k: T for k, T in free.items() if not np.allclose(T[:3, :3], first[:3, :3], atol=1e-9)}
+        key, _ = _best_placement(part, roi, list(roi.specs), scanner, robot, seed, options, given | others,
+                                 say, 1)
+        first = (given | others)[key]
+        up_of[0] = key
+        say(f"setup 1: the part {_label(key)} (of {len(given | others)} placements, the one that can meet the most specs)")
+    else:
+        say(f"setup 1: the part as placed ({up_of[0][0]} up)")
+    tried = [first]
+    plans = [plan(part, roi, scanner, robot=robot.placed_at(first) if choose_first else robot,
+                  progress=_prefixed(say, 1), **options)]
+    where = [first]
+    spec_setup = {s["name"]: 0 for s in plans[0].specs}
+    met = {s["name"] for s in plans[0].specs if s["status"] == "ok"}
     free = {k: T for k, T in free.items() if not any(np.allclose(T[:3, :3], t[:3, :3], atol=1e-9) for t in tried)}
     screened_out: list[str] = []             # the placements screened that could meet none of the specs left
     while len(plans) < max_setups and len(met) < len(roi.specs) and free:
         unmet = [s for s in roi.specs if s.name not in met]
         left = replace(roi, specs=tuple(unmet))
-        screened = {}
-        for key, T in free.items():
-            share = achievable(part, left, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
-            ok = [s for s in unmet if _meets(s, share)]
-            area = sum(share.get(int(f), 0.0) for s in unmet for f in s.faces + s.datums)
-            screened[key] = (len(ok), area, ok)
-            say(f"setup {len(plans) + 1}?: {_label(key)} could meet {len(ok)} of the {len(unmet)} specs left "
-                "(visibility)")
-        key = max(screened, key=lambda u: screened[u][:2])
-        if not screened[key][0]:
+        key, can = _best_placement(part, left, unmet, scanner, robot, seed, options, free, say, len(plans) + 1)
+        if not can:
             say(f"no other placement can meet the {len(unmet)} specs left")
             screened_out = sorted({up for up, _ in free})
             break
         T = free.pop(key)
         k = len(plans) + 1
-        sub = replace(roi, specs=tuple(screened[key][2]))
+        sub = replace(roi, specs=tuple(can))
         say(f"setup {k}: the part {_label(key)}, for {', '.join(s.name for s in sub.specs)}")
         # from the candidates screened (those of every spec left), so that what the screening
         # found visible is what this setup's plan can choose from
@@ -141,12 +145,29 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
             spec_setup[s["name"]] = k - 1
             if s["status"] == "ok":
                 met.add(s["name"])
+    if max_setups == 1:          # one setup: its own plan (placed where the screening chose, if asked)
+        return plans[0]
     out = _combine(roi, plans, where, up_of, spec_setup, time.perf_counter() - t0)
     for s in out.specs:
         if s["status"] != "ok" and screened_out:
             s["reason"] = (s.get("reason", "") + f"; nor can any other setup of the part (with "
                            f"{', '.join(screened_out)} up) meet it, by theoretical visibility").lstrip("; ")
     return out
+
+
+def _best_placement(part, roi, specs, scanner, robot, seed, options, placements: dict, say, k):
+    """The placement of ``placements`` whose reachable candidates can meet the most of
+    ``specs`` (then the most of their area) by theoretical visibility, the first on a tie:
+    ``(key, the specs it can meet)``."""
+    screened = {}
+    for key, T in placements.items():
+        share = achievable(part, roi, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
+        ok = [s for s in specs if _meets(s, share)]
+        area = sum(share.get(int(f), 0.0) for s in specs for f in s.faces + s.datums)
+        screened[key] = (len(ok), area, ok)
+        say(f"setup {k}?: {_label(key)} could meet {len(ok)} of the {len(specs)} specs left (visibility)")
+    key = max(screened, key=lambda u: screened[u][:2])
+    return key, screened[key][2]
 
 
 #: turns about the vertical tried for each axis up, from the first setup's yaw
