@@ -91,6 +91,12 @@ def test_library_call_with_setups(box, two_setups):
     assert [st["poses"] for st in again.solver["setups"]] == [st["poses"] for st in p.solver["setups"]]
 
 
+def test_setups_screened_in_worker_processes_equal_one_process(box, two_setups):
+    roi, p = two_setups
+    q = plan_setups(box, roi, Scanner.preset(), max_setups=3, coverage="fov", candidate_options=OPTS, workers=2)
+    assert q.to_dict()["poses"] == p.to_dict()["poses"] and q.specs == p.specs
+
+
 def test_one_setup_is_the_plan_as_placed(box):
     roi = parse_roi(SPECS, box)
     one = plan_setups(box, roi, Scanner.preset(), max_setups=1, coverage="fov", candidate_options=OPTS)

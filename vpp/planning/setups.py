@@ -17,7 +17,8 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
    those specs with the chosen model, from the same candidates.
    Screening by visibility is cheap (one Embree query per view) and an upper bound of what any
    model acquires, so a placement it rejects cannot meet the spec under the chosen model either;
-   one it accepts is then planned, and checked, under that model.
+   one it accepts is then planned, and checked, under that model. With ``workers`` the
+   placements are screened in that many processes.
 3. A spec is measured in one setup, datums included (re-fixturing between a feature and its
    datum would add the fixture's repeatability to the tolerance): its entry comes from the first
    setup that meets it, else from the last one that tried.
@@ -159,15 +160,31 @@ def _best_placement(part, roi, specs, scanner, robot, seed, options, placements:
     """The placement of ``placements`` whose reachable candidates can meet the most of
     ``specs`` (then the most of their area) by theoretical visibility, the first on a tie:
     ``(key, the specs it can meet)``."""
+    from vpp.parallel import pool_map
+
     screened = {}
-    for key, T in placements.items():
-        share = achievable(part, roi, scanner, robot.placed_at(T), seed, options.get("candidate_options"))
+    shares = pool_map(_screen, list(placements.values()), int(options.get("workers", 1)), _screen_init,
+                      (part, roi, scanner, (robot.T_flange_scanner, robot.limits, robot.q_reference), seed,
+                       options.get("candidate_options")))
+    for key, share in zip(placements, shares):
         ok = [s for s in specs if _meets(s, share)]
         area = sum(share.get(int(f), 0.0) for s in specs for f in s.faces + s.datums)
         screened[key] = (len(ok), area, ok)
         say(f"setup {k}?: {_label(key)} could meet {len(ok)} of the {len(specs)} specs left (visibility)")
     key = max(screened, key=lambda u: screened[u][:2])
     return key, screened[key][2]
+
+
+def _screen_init(part, roi, scanner, robot_args, seed, candidate_options) -> dict:
+    """What the screening of placements shares in a process (the robot's IK solver is built there)."""
+    return {"part": part, "roi": roi, "scanner": scanner, "robot": Robot(None, *robot_args), "seed": seed,
+            "options": candidate_options}
+
+
+def _screen(shared: dict, T_base_part: np.ndarray) -> dict[int, float]:
+    """:func:`achievable` of one placement."""
+    return achievable(shared["part"], shared["roi"], shared["scanner"], shared["robot"].placed_at(T_base_part),
+                      shared["seed"], shared["options"])
 
 
 #: turns about the vertical tried for each axis up, from the first setup's yaw
