@@ -164,6 +164,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--models-dir", default=str(ROOT / "benchmarks/results/coverage_models"))
     ap.add_argument("--no-ablation", action="store_true")
+    ap.add_argument("--centred-too", action="store_true",
+                    help="also 3DSCP-Net with barycentres relative to each scan's mean (vpp train --centre-points)")
     ap.add_argument("--sensitivity-configs", type=int, default=8)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/coverage.json"))
     args = ap.parse_args()
@@ -179,15 +181,18 @@ def main() -> None:
     common = dict(m=args.m, depth=args.depth, voxel_size=args.voxel_size, lr=args.lr, batch=args.batch,
                   patience=args.patience, seed=args.seed, progress=None)
     runs = [("3DSCP-Net", "scpnet", 5, args.epochs)]
+    if args.centred_too:
+        runs += [("3DSCP-Net, centred points", "scpnet", 5, args.epochs)]
     if not args.no_ablation:
         ab = args.ablation_epochs or args.epochs
         runs += [(f"3DSCP-Net group {g} ({ABLATION[g]})", "scpnet", g, ab) for g in (1, 2, 3, 4)]
         runs += [("U-Net (coordinates)", "unet_coords", 5, ab)]
     models, training = {}, {}
     for name, kind, group, epochs in runs:
-        path = mdir / f"{kind}_g{group}.pt"
+        centred = "centred" in name
+        path = mdir / f"{kind}_g{group}{'_centred' if centred else ''}.pt"
         t0 = time.perf_counter()
-        hist = train(tr, path, va, model_type=kind, group=group, epochs=epochs, **common)
+        hist = train(tr, path, va, model_type=kind, group=group, epochs=epochs, centre_points=centred, **common)
         training[name] = {"seconds": time.perf_counter() - t0, "best_epoch": hist["best_epoch"],
                           "best_val_fbeta": hist["best_val_fbeta"], "path": str(path)}
         say(f"trained {name}: best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']} "

@@ -71,3 +71,20 @@ def test_normalizer_fit_transform_and_round_trip(rng):
     assert_close(back.transform(x), robust.transform(x), atol=0, what="round trip")
     with pytest.raises(ValueError, match="keys"):
         Normalizer.from_dict({"lo": [0.0]})
+
+
+def test_centred_points_do_not_depend_on_where_the_part_frame_puts_the_part(rng):
+    """With centre_points, a sample moved by any translation (another CAD origin) gives the same
+    normalised features; the other features are untouched, and without it the move shows."""
+    samples = [rng.normal(size=(300, 8)) * [40, 30, 20, 1, 1, 1, 5, 5] for _ in range(4)]
+    n = Normalizer.fit(samples, percentiles=(0, 100), centre_points=True)
+    moved = samples[0] + np.array([250.0, -80.0, 30.0, 0, 0, 0, 0, 0])
+    assert np.allclose(n.transform(moved), n.transform(samples[0]), atol=1e-12)
+    plain = Normalizer.fit(samples, percentiles=(0, 100))
+    assert not np.allclose(plain.transform(moved), plain.transform(samples[0]))
+    # the fit saw each sample centred: its xyz bounds are those of the centred samples
+    c = np.concatenate([s[:, :3] - s[:, :3].mean(0) for s in samples])
+    assert np.allclose(n.lo[:3], c.min(0)) and np.allclose(n.hi[3:], plain.hi[3:])
+    back = Normalizer.from_dict(n.to_dict())
+    assert back.centre_points and np.allclose(back.transform(moved), n.transform(moved))
+    assert not Normalizer.from_dict(plain.to_dict()).centre_points

@@ -336,7 +336,7 @@ def cmd_train(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     hist = train(files, out, val, model_type=args.type, m=args.m, depth=args.depth, voxel_size=args.voxel_size,
                  group=args.group, epochs=args.epochs, lr=args.lr, batch=args.batch, patience=args.patience,
-                 seed=args.seed, calibrate=args.calibrate_threshold, progress=say)
+                 seed=args.seed, calibrate=args.calibrate_threshold, centre_points=args.centre_points, progress=say)
     out.with_suffix(".history.json").write_text(json.dumps(hist, indent=2) + "\n")
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
     return 0
@@ -521,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--patience", type=int, default=5, help="early stopping patience, epochs")
     p.add_argument("--calibrate-threshold", action="store_true",
                    help="choose the decision threshold on the validation scans (default 0.5)")
+    p.add_argument("--centre-points", action="store_true",
+                   help="barycentres relative to each scan's mean position, not in the part's own frame "
+                        "(default: the paper's features as they are)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_train)

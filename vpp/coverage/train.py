@@ -128,9 +128,11 @@ def predict_samples(model, normalizer, samples, group: int = 5, threshold: float
 def train(train_files, out_path: str | Path, val_files=None, *, model_type: str = "scpnet", m: int = 8,
           depth: int = 4, voxel_size: float = 0.28, group: int = 5, epochs: int = 30, lr: float = 1e-4,
           batch: int = 8, patience: int = 5, seed: int = 0, val_fraction: float = 0.2, threads: int | None = None,
-          balanced: bool = True, calibrate: bool = False,
+          balanced: bool = True, calibrate: bool = False, centre_points: bool = False,
           progress: Callable[[str], None] | None = None) -> dict:
-    """Train a model; write the best checkpoint to ``out_path``; returns the history."""
+    """Train a model; write the best checkpoint to ``out_path``; returns the history.
+    ``centre_points``: barycentres relative to each scan's mean position
+    (:class:`vpp.coverage.voxels.Normalizer`), not in the part's own frame."""
     import torch
 
     from vpp.coverage.net import build_model, save_checkpoint
@@ -154,7 +156,7 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     va = load_samples(sorted(map(str, val_files)), voxel_size)
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
-    normalizer = Normalizer.fit([s.feats for s in tr])
+    normalizer = Normalizer.fit([s.feats for s in tr], centre_points=centre_points)
     in_ch = GROUPS[group].stop - GROUPS[group].start
     config = {"type": model_type, "m": m, "depth": depth}
     if model_type != "unet_coords":  # the U-Net baseline reads the voxel coordinates only

@@ -119,22 +119,33 @@ class Normalizer:
 
     Fitted by :meth:`fit` on a training set. A feature with ``hi == lo`` (constant in training) maps
     to 0. ``lo`` / ``hi`` (F,) float64; ``percentiles`` the (low, high) percentiles they came from.
+
+    ``centre_points``: the first three features (F_point's barycentre x, y, z, in the part frame)
+    are taken relative to the sample's mean position before the map (each call of
+    :meth:`transform` is one sample: one scan's voxels). A part's frame is wherever its CAD put
+    the origin, so absolute coordinates only tell a network where on the *training* part it is;
+    relative ones carry the shape around the voxel to any part. Off by default (the paper's
+    features, and every checkpoint before it).
     """
 
     lo: np.ndarray
     hi: np.ndarray
     percentiles: tuple = (0.5, 99.5)
+    centre_points: bool = False
 
     @staticmethod
-    def fit(values, percentiles: tuple = (0.5, 99.5)) -> "Normalizer":
+    def fit(values, percentiles: tuple = (0.5, 99.5), centre_points: bool = False) -> "Normalizer":
         """Fit on (N, F) values or a list of such arrays (e.g. each training sample's voxels).
 
         Default: *robust* bounds, the 0.5th and 99.5th percentiles of each feature, so that a few
         saturated pixels or stray phases do not squash the rest of the range; ``(0, 100)`` gives
-        plain min / max.
+        plain min / max. With ``centre_points`` each array of the list is one sample, centred on
+        its own (see the class docstring).
         """
         if isinstance(values, (list, tuple)):
-            values = np.concatenate([np.asarray(v, dtype=np.float64) for v in values])
+            values = np.concatenate([_centred(np.asarray(v, dtype=np.float64), centre_points) for v in values])
+        elif centre_points:
+            values = _centred(np.asarray(values, dtype=np.float64), True)
         values = np.asarray(values, dtype=np.float64)
         if values.ndim != 2 or len(values) == 0:
             raise ValueError(f"need (N, F) values with N > 0 to fit, got {values.shape}")
@@ -142,13 +153,14 @@ class Normalizer:
         if not 0 <= p_lo < p_hi <= 100:
             raise ValueError(f"percentiles need 0 <= low < high <= 100, got {percentiles}")
         lo, hi = np.percentile(values, [p_lo, p_hi], axis=0)
-        return Normalizer(lo, hi, (p_lo, p_hi))
+        return Normalizer(lo, hi, (p_lo, p_hi), bool(centre_points))
 
     def transform(self, values: np.ndarray) -> np.ndarray:
-        """(N, F) → (N, F) float64 in [0, 1]."""
+        """(N, F) → (N, F) float64 in [0, 1] (one sample's values with ``centre_points``)."""
         values = np.asarray(values, dtype=np.float64)
         if values.ndim != 2 or values.shape[1] != len(self.lo):
             raise ValueError(f"expected (N, {len(self.lo)}) values, got {values.shape}")
+        values = _centred(values, self.centre_points)
         span = self.hi - self.lo
         safe = np.where(span > 0, span, 1.0)
         out = np.where(span > 0, (values - self.lo) / safe, 0.0)
@@ -156,15 +168,27 @@ class Normalizer:
 
     def to_dict(self) -> dict:
         """JSON-able form (stored in the checkpoint)."""
-        return {"lo": [float(v) for v in self.lo], "hi": [float(v) for v in self.hi],
-                "percentiles": list(self.percentiles)}
+        out = {"lo": [float(v) for v in self.lo], "hi": [float(v) for v in self.hi],
+               "percentiles": list(self.percentiles)}
+        if self.centre_points:
+            out["centre_points"] = True
+        return out
 
     @staticmethod
     def from_dict(d: dict) -> "Normalizer":
-        unknown = set(d) - {"lo", "hi", "percentiles"}
+        unknown = set(d) - {"lo", "hi", "percentiles", "centre_points"}
         if unknown or not {"lo", "hi"} <= set(d):
             raise ValueError(f"normalizer needs keys lo, hi (and percentiles), got {sorted(d)}")
         lo, hi = np.asarray(d["lo"], dtype=np.float64), np.asarray(d["hi"], dtype=np.float64)
         if lo.shape != hi.shape or lo.ndim != 1:
             raise ValueError(f"normalizer lo and hi need equal 1-D shapes, got {lo.shape}, {hi.shape}")
-        return Normalizer(lo, hi, tuple(d.get("percentiles", (0.5, 99.5))))
+        return Normalizer(lo, hi, tuple(d.get("percentiles", (0.5, 99.5))), bool(d.get("centre_points", False)))
+
+
+def _centred(values: np.ndarray, centre: bool) -> np.ndarray:
+    """``values`` with its first three columns less their mean (a copy), or as it is."""
+    if not centre or not len(values):
+        return values
+    out = values.copy()
+    out[:, :3] -= out[:, :3].mean(axis=0)
+    return out
