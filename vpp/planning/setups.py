@@ -6,11 +6,13 @@ every side (NIST FTC 06: datum A on one side, 14 of its 27 specs on the others),
 metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
 
 1. Setup 1 is the placement given (``robot.T_base_part``), planned for every spec by
-   :func:`vpp.planning.plan.plan` with the chosen coverage model.
+   :func:`vpp.planning.plan.plan` with the chosen coverage model (with ``choose_first``, the
+   placement that the screening of step 2 finds best for every spec, the given one on a tie).
 2. While specs are left unmet and fewer than ``max_setups`` setups are planned, each placement
    not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
-   first setup's yaw and half a turn from it, resting on the same table: its lowest point at the first placement's lowest
-   point, its footprint centred where the first one was) is screened by theoretical visibility: for
+   first setup's yaw and half a turn from it, resting on the same table: its lowest point at the
+   first placement's lowest point, its footprint centred where the first one was) is screened
+   by theoretical visibility: for
    each unmet spec, can the reachable candidates of that placement (those generated for the specs
    left) give every face of the spec its requirement (:func:`achievable`)? The placement that can
    meet the most unmet specs (then the most of their area) becomes the next setup, planned for
@@ -26,8 +28,10 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
 The result is one :class:`vpp.planning.plan.Plan` in DESIGN's plan.json format: the setups' poses
 in scanning order, setup after setup, each ``T_part_scanner`` in the part's own frame and its
 joints for its own setup; ``solver["setups"]`` says which poses and specs belong to which setup
-and where the part lies (``part_in_base``, ``part_up``, ``turn_deg`` about the vertical from setup 1's yaw); each spec names its ``setup`` (1-based).
-``setup_plans`` holds each setup's own plan (what the robot cell runs between two re-fixturings).
+and where the part lies (``part_in_base``, ``part_up``, ``turn_deg`` about the vertical from
+setup 1's yaw); each spec names its ``setup`` (1-based). ``setup_plans`` holds each setup's own
+plan (what the robot cell runs between two re-fixturings). With ``max_setups`` = 1 the result is
+that one setup's plan itself.
 """
 
 from __future__ import annotations
