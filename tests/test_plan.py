@@ -330,3 +330,20 @@ def test_the_overview_sees_a_placed_part_as_it_stands_on_the_table():
     d, up = view_frame(T.tolist())
     np.testing.assert_allclose(up, [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(T[:3, :3] @ d, VIEW_DIRECTION, atol=1e-12)
+
+
+def test_an_unreachable_face_says_whether_the_poses_see_it(box):
+    """At 50 µs the nominal simulation acquires under a third of the top that every pose above
+    sees in full; the bottom on the table no pose sees. Both specs are unreachable, but only
+    the bottom is hidden from the poses (a second setup's job): solver["unreachable_faces"]
+    tells them apart, and the top's reason says how much of it the poses see."""
+    from vpp.planning.reach import Robot
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.9},
+                               {"name": "base", "type": "flatness", "faces": [2], "required_coverage": 0.5}]}, box)
+    opts = dict(OPTS, exposures_us=(50.0,))
+    p = plan(box, roi, Scanner.preset(), coverage="simulated", candidate_options=opts, scale=0.15, robot=Robot())
+    u = p.solver["unreachable_faces"]
+    assert [s["status"] for s in p.specs] == ["unreachable", "unreachable"]
+    assert u["1"]["achievable"] < 0.9 <= u["1"]["visible"] and u["2"]["visible"] == 0.0
+    assert "those poses see 1: 100% of them" in p.specs[0]["reason"]

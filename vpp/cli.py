@@ -256,9 +256,12 @@ def cmd_plan(args) -> int:
           + (f", and each setup's in {args.out}/setup-N/" if result.setup_plans else ""))
     if not result.ok:
         hint = ""
-        if (args.setups == 1 and robot is not None
-                and any(s["status"] == "unreachable" for s in result.specs)):
-            hint = "; a face on the table or turned away may be seen in a second setup: --setups 2"
+        # a face that the reachable poses do not even see (on the table, turned away) may be seen
+        # from another placement; one they see but the model does not acquire would not be
+        hidden = [f for f, v in result.solver.get("unreachable_faces", {}).items() if v["visible"] + 1e-9 < v["required"]]
+        if args.setups == 1 and robot is not None and hidden:
+            hint = (f"; faces {', '.join(hidden)} are not seen from any reachable pose, and may be from a second "
+                    "setup: --setups 2")
         print(f"vpp plan: error: {args.roi}: not every specification can be met (see above){hint}", file=sys.stderr)
         return 2
     return 0

@@ -279,6 +279,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
+    # and what the reachable ones see of them: a face the coverage model does not acquire though
+    # the poses see it is a limit of physics (or of the model), which no other placement lifts
+    seen_best = (achievable if coverage == "fov" or not unmet_faces
+                 else _visible_share(part, scanner, cands, unmet_faces))
     specs = []
     for s in roi.specs:
         faces = tuple(s.faces) + tuple(s.datums)
@@ -294,6 +298,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             why = (f"faces {bad} cannot reach {s.required_coverage:.0%} coverage from any reachable "
                    f"candidate pose under the {coverage} model (at most "
                    + ", ".join(f"{f}: {achievable[f]:.0%}" for f in bad) + ")")
+            if coverage != "fov":
+                why += ("; those poses see " + ", ".join(f"{f}: {seen_best[f]:.0%}" for f in bad)
+                        + " of them (theoretical visibility)")
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
@@ -312,6 +319,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             q.T_part_scanner = turn.T @ np.asarray(q.T_part_scanner, float)
     if placement is not None:
         solver["part_in_base"] = placement.tolist()
+    if unmet_faces:
+        solver["unreachable_faces"] = {str(f): {"required": float(req[f]), "achievable": float(achievable[f]),
+                                                "visible": float(seen_best[f])} for f in sorted(unmet_faces)}
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
 
@@ -364,20 +374,26 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
     return cands, joints, out_of_reach
 
 
+def _visible_share(part, scanner, cands, faces, max_views: int | None = None) -> dict[int, float]:
+    """Face → the share of its area theoretically visible from the union of the views of
+    ``cands`` (the first ``max_views`` of them)."""
+    from vpp.coverage.visibility import visible
+
+    mask = np.isin(part.face_ids, list(faces))
+    seen = np.zeros(part.n_triangles, bool)
+    for c in list({c.view: c for c in cands}.values())[:max_views]:
+        seen |= visible(part, scanner, c.config(), mask=mask)
+    return face_coverage(part, seen, faces)
+
+
 def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views: int = 400) -> dict[int, float]:
     """Face → the share of its area theoretically visible from the union of the candidate views
     that the robot cannot reach, for those of ``faces`` where that is more than ``achievable``
     (what the reachable candidates give them) by at least 5 %: faces that a robot placed
     differently would see better."""
-    from vpp.coverage.visibility import visible
-
     if not out_of_reach:
         return {}
-    mask = np.isin(part.face_ids, list(faces))
-    seen = np.zeros(part.n_triangles, bool)
-    for c in list({c.view: c for c in out_of_reach}.values())[:max_views]:
-        seen |= visible(part, scanner, c.config(), mask=mask)
-    share = face_coverage(part, seen, faces)
+    share = _visible_share(part, scanner, out_of_reach, faces, max_views)
     return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
 
 
