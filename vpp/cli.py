@@ -477,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--part-up", choices=("+x", "-x", "+y", "-y", "+z", "-z", "auto"), default="+z",
                    help="the part axis that points up in the cell: the part laid on another face "
                         "(default +z: as in the CAD; auto: the placement whose reachable poses can see "
-                        "the most specs, of the six axes up and their half turns)")
+                        "the most specs, of the six axes up, each at four quarter turns)")
     p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
                    help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
     p.add_argument("--setups", type=int, default=1, metavar="N",

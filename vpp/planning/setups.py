@@ -10,7 +10,7 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
    placement that the screening of step 2 finds best for every spec, the given one on a tie).
 2. While specs are left unmet and fewer than ``max_setups`` setups are planned, each placement
    not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
-   first setup's yaw and half a turn from it, resting on the same table: its lowest point at the
+   first setup's yaw and turned by quarter turns from it, resting on the same table: its lowest point at the
    first placement's lowest point, its footprint centred where the first one was) is screened
    by theoretical visibility: for
    each unmet spec, can the reachable candidates of that placement (those generated for the specs
@@ -106,8 +106,8 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     up_of = {0: (_up_axis(first), 0.0)}
     turned = first[:3, :3] @ part_placement((0.0, 0.0, 0.0), up_of[0][0])[:3, :3].T   # the yaw about the vertical
     yaw = float(np.degrees(np.arctan2(turned[1, 0], turned[0, 0])))
-    # each axis up, at the first setup's yaw and half a turn from it (a side that faced away
-    # from the robot then faces it)
+    # each axis up, at the first setup's yaw and a quarter, half and three quarters of a turn
+    # from it (a side that faced away from the robot, or stood side-on to it, then faces it)
     free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG}
     if choose_first:
         given = {(up_of[0][0], 0.0): first}
@@ -192,7 +192,7 @@ def _screen(shared: dict, T_base_part: np.ndarray) -> dict[int, float]:
 
 
 #: turns about the vertical tried for each axis up, from the first setup's yaw
-TURNS_DEG = (0.0, 180.0)
+TURNS_DEG = (0.0, 90.0, 180.0, 270.0)
 
 
 def _label(key) -> str:
