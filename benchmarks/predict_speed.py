@@ -50,15 +50,12 @@ def one_pass_each(ck, fs):
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--part", default="cylinder")
-    ap.add_argument("--edge-length", type=float, default=0.5)
-    ap.add_argument("--views", type=int, default=6)
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/predict_speed.json"))
-    args = ap.parse_args()
-    ex = ROOT / "vpp/data/examples" / args.part
-    part = load_part(ex / "part.step", edge_length=args.edge_length)
+def planner_views(part_name: str, edge_length: float):
+    """The example part meshed at ``edge_length``, the preset scanner, the shipped checkpoint
+    (eval mode, torch on the planner's thread count) and the planner's default candidates grouped
+    by view: ``(part, scanner, checkpoint, [[candidate of each exposure], ...])``."""
+    ex = ROOT / "vpp/data/examples" / part_name
+    part = load_part(ex / "part.step", edge_length=edge_length)
     roi = load_roi(ex / "roi.json", part)
     scanner = Scanner.preset()
     ck = _load(None)
@@ -67,8 +64,19 @@ def main() -> None:
     views: dict[int, list] = {}
     for c in generate_candidates(part, scanner, roi.mask(part)):
         views.setdefault(c.view, []).append(c)
+    return part, scanner, ck, list(views.values())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--part", default="cylinder")
+    ap.add_argument("--edge-length", type=float, default=0.5)
+    ap.add_argument("--views", type=int, default=6)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/predict_speed.json"))
+    args = ap.parse_args()
+    part, scanner, ck, views = planner_views(args.part, args.edge_length)
     # every k-th view: poses from all over the cap, not one neighbourhood
-    chosen = list(views.values())[:: max(1, len(views) // args.views)][: args.views]
+    chosen = views[:: max(1, len(views) // args.views)][: args.views]
     t = {"features": 0.0, "one_pass_each": 0.0, "shared": 0.0}
     worst, voxels = 0.0, 0
     for members in chosen:

@@ -19,23 +19,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from predict_speed import planner_views  # benchmarks/ is on the path of a script run from it
 
 from vpp.coverage.features import features_exposures
-from vpp.coverage.predict import _load
 from vpp.coverage.sparse import SparseTensor, SubmanifoldConv3d, submanifold_map
 from vpp.coverage.train import GROUPS
 from vpp.coverage.voxels import voxelize
-from vpp.planning.candidates import generate_candidates
-from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
-from vpp.simulation.part import load_part
-from vpp.simulation.scanner import Scanner
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,17 +75,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/sparse_conv_forms.json"))
     args = ap.parse_args()
-    ex = ROOT / "vpp/data/examples" / args.part
-    part = load_part(ex / "part.step", edge_length=args.edge_length)
-    roi = load_roi(ex / "roi.json", part)
-    scanner = Scanner.preset()
-    ck = _load(None)
-    ck.model.eval()
-    torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))   # as the planner's predictor runs
-    views: dict[int, list] = {}
-    for c in generate_candidates(part, scanner, roi.mask(part)):
-        views.setdefault(c.view, []).append(c)
-    members = list(views.values())[args.view]
+    part, scanner, ck, views = planner_views(args.part, args.edge_length)
+    members = views[args.view]
     cfg = ScanConfig(members[0].T_part_scanner, members[0].exposure_us)
     fs = features_exposures(part, scanner, cfg, [c.exposure_us for c in members])
     e, f = len(fs), fs[0].values.shape[1]
