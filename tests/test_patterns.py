@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vpp.simulation.decode import Decoded, decode, unwrap_heterodyne, wrapped_phase
+from vpp.simulation.decode import Decoded, _wrap_turn, decode, heterodyne_phase, unwrap_heterodyne, wrap, wrapped_phase
 from vpp.simulation.patterns import FringeSpec, pattern_images, pattern_values
 
 SPECS = {
@@ -209,3 +209,29 @@ def test_nan_in_nan_out():
     phases[:, 1] = 1.0
     phi123, column = unwrap_heterodyne(phases, spec)
     assert np.isnan(phi123[0]) and np.isnan(column[0]) and np.isfinite(column[1])
+
+
+def test_wrap_of_one_turn_equals_np_mod():
+    """The division-free wrap equals ``wrap`` (np.mod) on (−2π, 2π), the rounding cases included."""
+    rng = np.random.default_rng(3)
+    tau = 2 * np.pi
+    x = np.concatenate([rng.uniform(-tau, tau, 100_000), [-1e-17, -1e-300, -0.0, 0.0, np.nextafter(tau, 0),
+                                                          -np.nextafter(tau, 0), np.pi, -np.pi, np.nan]])
+    assert np.array_equal(_wrap_turn(x), wrap(x), equal_nan=True)
+    assert _wrap_turn(np.array([-1e-17]))[0] == 0.0          # np.mod's 2π is mapped to 0 as well
+
+
+def test_heterodyne_phase_equals_the_decoders():
+    """φ123 alone equals ``decode(...).phi123`` to the bit, on noisy integer images."""
+    spec = FringeSpec(columns=912)
+    rng = np.random.default_rng(4)
+    u = rng.uniform(0, 912, 20_000)
+    images = np.rint(pattern_values(u, spec) * rng.uniform(0.05, 1.0, u.size) + rng.normal(0, 2, (14, u.size)))
+    images = np.clip(images, 0, 255)
+    phi = heterodyne_phase(images, spec)
+    assert np.array_equal(phi, decode(images, spec, 0.0, 256).phi123)
+    assert np.array_equal(phi, heterodyne_phase(images[:-1], spec))
+    good = np.abs(np.angle(np.exp(1j * (phi - 2 * np.pi * u / 912)))) < 0.05
+    assert good.mean() > 0.5
+    with pytest.raises(ValueError, match="13 fringe images"):
+        heterodyne_phase(images[:5], spec)

@@ -71,6 +71,44 @@ def test_sensor_noise_has_the_declared_variance(rng):
     brighter = expose(np.full((4, 1000), 150.0), sensor, np.arange(1000), seed=3, camera=1, normals=normals)
     assert np.array_equal(brighter, expose(np.full((4, 1000), 150.0), sensor, np.arange(1000), seed=3, camera=1))
     assert not np.array_equal(first, expose(np.full((4, 1000), 50.0), sensor, np.arange(1000), seed=4, camera=1))
+    # some rows of a stack, exposed alone with their pattern indices: exactly those rows
+    stack = rng.uniform(0.0, 300.0, (14, 500))
+    whole = expose(stack, sensor, np.arange(500), seed=7, camera=1)
+    for rows in ([13], [3], [12, 13], [0, 5, 13]):
+        part = expose(stack[rows], sensor, np.arange(500), seed=7, camera=1, patterns=rows)
+        assert np.array_equal(part, whole[rows]), rows
+    assert not np.array_equal(expose(stack[[13]], sensor, np.arange(500), seed=7, camera=1), whole[[13]])
+    with pytest.raises(ValueError, match="2 pattern indices for 1 rows"):
+        expose(stack[[13]], sensor, np.arange(500), seed=7, camera=1, patterns=[12, 13])
+
+
+def test_flat_signal_of_another_materials_scene_equals_its_own_trace():
+    """The HR variant of a glossy scene, from the PBR scene's hits: its flat row, to the bit."""
+    from vpp.simulation.render import flat_signal
+
+    scanner = Scanner.preset()
+    part = make_part([grid_plane(400.0, 10.0)])
+    cfg = ScanConfig(looking_down(STANDOFF).T_part_scanner @ _tilt(12.0), 500.0)
+    pbr = Scene.build(part, scanner, cfg, seed=2)
+    hr = Scene.build(part, scanner, cfg, seed=2, hr=True)
+    uv, _ = scanner.cameras["left"].pixel_grid(0.05)
+    ids = np.arange(len(uv))
+    signal, hits = camera_signal(pbr, "left", uv, ids)
+    assert hits.reach is not None and len(hits.reach.idx) > 0.3 * len(uv)
+    own, _ = camera_signal(hr, "left", uv, ids)
+    flat = flat_signal(hr, hits)
+    assert np.array_equal(flat, own[-1])
+    assert np.abs(flat - signal[-1]).max() > 1.0          # other materials, another signal
+    with pytest.raises(ValueError, match="physics terms"):
+        flat_signal(hr.replace(terms=(object(),)), hits)
+
+
+def _tilt(deg):
+    """4x4 rotation about the scanner's x axis (a plane no longer seen head-on)."""
+    a = np.radians(deg)
+    T = np.eye(4)
+    T[1:3, 1:3] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    return T
 
 
 def _scan_plane(scanner, material="matte_white", exposure=500.0, noise=False, scale=1.0):

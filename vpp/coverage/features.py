@@ -33,9 +33,9 @@ import numpy as np
 
 from vpp.coverage.visibility import device_centres, visible
 from vpp.simulation.config import ScanConfig
-from vpp.simulation.decode import decode
+from vpp.simulation.decode import heterodyne_phase
 from vpp.simulation.part import Part
-from vpp.simulation.render import DEVICES, Scene, camera_signal, fringe_spec
+from vpp.simulation.render import DEVICES, Scene, camera_signal, flat_signal, fringe_spec
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.sensor import expose
 
@@ -107,8 +107,9 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
     equals :func:`light_features` at that exposure up to float rounding."""
     spec = fringe_spec(scanner)
     sensor = scanner.sensor
-    scenes = {"pbr": Scene.build(part, scanner, config, seed=seed),
-              "hr": Scene.build(part, scanner, config, seed=seed, hr=True)}
+    pbr = Scene.build(part, scanner, config, seed=seed)
+    hr = Scene.build(part, scanner, config, seed=seed, hr=True)
+    flat = spec.n_patterns      # the flat pattern's index in the stack
     factors = [float(e) / float(config.exposure_us) for e in exposures_us]
     intens = [[] for _ in factors]
     phases = [[] for _ in factors]
@@ -118,17 +119,20 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
         uniq, inverse = np.unique(pix, return_inverse=True)
         first = np.zeros(len(uniq), np.int64)
         first[inverse] = np.arange(len(pix))
-        for kind, scene in scenes.items():
-            signal, _ = camera_signal(scene, camera, uv[first], uniq)
-            normals: dict = {}          # the exposures of one pose draw the same keyed normals
-            for k, factor in enumerate(factors):
-                sig = signal if factor == 1.0 else signal * factor
-                images = expose(sig, sensor, uniq, seed + (1000 if kind == "hr" else 0), ci, noise, normals)
-                if kind == "pbr":
-                    intens[k].append(images[:-1, inverse].T)
-                    dec = decode(images, spec, 0.0, sensor.max_dn + 1)
-                    phases[k].append(dec.phi123[inverse])
-                flats[k][(kind, camera)] = images[-1, inverse]
+        signal, hits = camera_signal(pbr, camera, uv[first], uniq)
+        # The HR scene differs only in its materials: same camera rays and hits, and only its
+        # flat image is a feature, so only that pattern is computed and exposed.
+        signal_hr = flat_signal(hr, hits)[None]
+        normals: dict = {}              # the exposures of one pose draw the same keyed normals
+        normals_hr: dict = {}
+        for k, factor in enumerate(factors):
+            sig = signal if factor == 1.0 else signal * factor
+            images = expose(sig, sensor, uniq, seed, ci, noise, normals)
+            intens[k].append(images[:-1, inverse].T)
+            phases[k].append(heterodyne_phase(images, spec)[inverse])
+            flats[k][("pbr", camera)] = images[-1, inverse]
+            sig = signal_hr if factor == 1.0 else signal_hr * factor
+            flats[k][("hr", camera)] = expose(sig, sensor, uniq, seed + 1000, ci, noise, normals_hr, [flat])[0, inverse]
     u_true, _ = scanner.projector.project(config.to_scanner(part.barycentres[tri]))
     axis = 0 if scanner.projector.pattern_axis == "x" else 1
     phi_true = 2 * np.pi * u_true[:, axis] / spec.columns

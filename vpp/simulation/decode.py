@@ -57,7 +57,7 @@ import numpy as np
 
 from vpp.simulation.patterns import FringeSpec
 
-__all__ = ["Decoded", "decode", "unwrap_heterodyne", "wrap", "wrapped_phase"]
+__all__ = ["Decoded", "decode", "heterodyne_phase", "unwrap_heterodyne", "wrap", "wrapped_phase"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -70,6 +70,14 @@ def wrap(phase) -> np.ndarray:
     """
     out = np.mod(np.asarray(phase, dtype=np.float64), TWO_PI)
     return np.where(out >= TWO_PI, 0.0, out)  # only the rounding case; NaN compares False
+
+
+def _wrap_turn(phase: np.ndarray) -> np.ndarray:
+    """:func:`wrap` of float64 values inside (−2π, 2π), to the last bit (up to the sign of a
+    zero) and without ``np.mod``'s division: ``fmod`` leaves such values as they are, and the
+    negative ones get 2π added, the one rounding ``np.mod`` does too."""
+    out = np.where(phase < 0, phase + TWO_PI, phase)
+    return np.where(out >= TWO_PI, 0.0, out)
 
 
 def wrapped_phase(images_k, shifts_k) -> tuple[np.ndarray, np.ndarray]:
@@ -97,11 +105,37 @@ def wrapped_phase(images_k, shifts_k) -> tuple[np.ndarray, np.ndarray]:
             f"wrapped_phase: expected images of shape ({shifts.size}, ...) to match the "
             f"{shifts.size} shifts, got shape {images.shape}"
         )
-    s_cos = np.tensordot(np.cos(shifts), images, axes=1)
-    s_sin = np.tensordot(np.sin(shifts), images, axes=1)
-    phase = wrap(np.arctan2(-s_sin, s_cos))
+    phase, s_cos, s_sin = _phase_sums(images, shifts)
     modulation = (2.0 / shifts.size) * np.hypot(s_cos, s_sin)
     return phase, modulation
+
+
+def _phase_sums(images: np.ndarray, shifts: np.ndarray):
+    """The wrapped phase of :func:`wrapped_phase` and its two sums Σ I cos δ, Σ I sin δ."""
+    s_cos = np.tensordot(np.cos(shifts), images, axes=1)
+    s_sin = np.tensordot(np.sin(shifts), images, axes=1)
+    return _wrap_turn(np.arctan2(-s_sin, s_cos)), s_cos, s_sin
+
+
+def heterodyne_phase(images, spec: FringeSpec) -> np.ndarray:
+    """φ123 alone: ``decode(images, spec, 0.0).phi123`` to the last bit, without the modulations,
+    the unwrapping into columns and the validity tests (the learned model's features need only
+    this phase; see :mod:`vpp.coverage.features`).
+
+    Args:
+        images: ``(n_patterns + 1, *S)`` or ``(n_patterns, *S)`` the fringe images (the flat one
+            is not used), DN.
+    Returns:
+        ``(*S)`` float64 in ``[0, 2π)``.
+    """
+    images = np.asarray(images)
+    if images.ndim < 1 or images.shape[0] not in (spec.n_patterns, spec.n_patterns + 1):
+        raise ValueError(f"heterodyne_phase: expected {spec.n_patterns} fringe images (and the flat one), "
+                         f"got shape {images.shape}")
+    fringe = images[: spec.n_patterns]
+    phi1, phi2, phi3 = (_phase_sums(np.asarray(fringe[sl], np.float64), np.asarray(d, np.float64))[0]
+                        for sl, d in zip(spec.slices, spec.shifts))
+    return _wrap_turn(_wrap_turn(phi3 - phi2) - _wrap_turn(phi2 - phi1))
 
 
 def _unwrap_with(coarse: np.ndarray, f_coarse: int, fine: np.ndarray, f_fine: int) -> np.ndarray:
@@ -132,9 +166,15 @@ def unwrap_heterodyne(phases, spec: FringeSpec) -> tuple[np.ndarray, np.ndarray]
         raise ValueError(f"unwrap_heterodyne: expected phases of shape (3, ...), got shape {phases.shape}")
     f1, f2, f3 = spec.frequencies
     phi1, phi2, phi3 = phases
-    phi21 = wrap(phi2 - phi1)
-    phi32 = wrap(phi3 - phi2)
-    phi123 = wrap(phi32 - phi21)
+    # wrapped phases lie in [0, 2π), so their differences in (−2π, 2π)
+    if np.all((phases >= 0) & (phases < TWO_PI)):     # wrapped phases (NaN compares False)
+        phi21 = _wrap_turn(phi2 - phi1)
+        phi32 = _wrap_turn(phi3 - phi2)
+        phi123 = _wrap_turn(phi32 - phi21)
+    else:
+        phi21 = wrap(phi2 - phi1)
+        phi32 = wrap(phi3 - phi2)
+        phi123 = wrap(phi32 - phi21)
     unwrapped32 = _unwrap_with(phi123, 1, phi32, f3 - f2)
     unwrapped3 = _unwrap_with(unwrapped32, f3 - f2, phi3, f3)
     column = unwrapped3 / TWO_PI * spec.periods[2]

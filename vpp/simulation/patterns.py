@@ -247,7 +247,7 @@ def accumulate_signal(weight: np.ndarray, u: np.ndarray, spec: FringeSpec,
     uv = u.reshape(p, -1)[nz]
     bv = None if blur_px is None else np.asarray(blur_px, np.float64).reshape(p, -1)[nz]
     total = np.bincount(rows, weights=wv, minlength=p)
-    out[-1] += total * FLAT_VALUE
+    out[-1] += total * FLAT_VALUE  # = flat_pattern_signal(weight) for S = 1, to the bit
     row = 0
     for f, sl, shifts in zip(spec.frequencies, spec.slices, spec.shifts):
         omega = 2.0 * np.pi * f / spec.columns
@@ -259,3 +259,13 @@ def accumulate_signal(weight: np.ndarray, u: np.ndarray, spec: FringeSpec,
             out[row] += spec.I0 * total + spec.Ib * (np.cos(delta) * sum_c - np.sin(delta) * sum_s)
             row += 1
     return out
+
+
+def flat_pattern_signal(weight: np.ndarray) -> np.ndarray:
+    """(P,) the flat pattern's row of :func:`accumulate_signal` for one path per sample
+    (``weight`` (P,), DN at full white), with the same rounding: ``weight / 255 · 255``."""
+    w = np.asarray(weight, dtype=np.float64)
+    out = np.zeros(len(w))
+    nz = w != 0
+    out[nz] = w[nz] / FLAT_VALUE
+    return out * FLAT_VALUE

@@ -38,7 +38,7 @@ from vpp.errors import ConfigError
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.materials import DEFAULT_MATERIAL, MaterialArrays, brdf, high_reflection, material
 from vpp.simulation.part import Part
-from vpp.simulation.patterns import FringeSpec, accumulate_signal
+from vpp.simulation.patterns import FringeSpec, accumulate_signal, flat_pattern_signal
 from vpp.simulation.linalg import rotate, transform
 from vpp.simulation.scanner import Scanner
 
@@ -155,6 +155,9 @@ class CameraHits:
         shading: (P, 3) shading normal (micro-geometry may perturb it).
         wo: (P, 3) unit direction from the point to the camera.
         dist: (P,) camera–point distance, mm (inf on a miss).
+        reach: the :func:`projector_reach` of the hit samples (``point[hit]``), once
+            :func:`direct_paths` has found it; it depends on the geometry and pose only, so a
+            scene with other materials reuses it (:func:`flat_signal`).
     """
 
     camera: str
@@ -167,6 +170,7 @@ class CameraHits:
     shading: np.ndarray
     wo: np.ndarray
     dist: np.ndarray
+    reach: "ProjectorReach | None" = None
 
 
 @dataclass
@@ -204,23 +208,29 @@ def trace_camera(scene: Scene, camera: str, uv: np.ndarray, pixel_ids: np.ndarra
     return hits_obj
 
 
-def direct_light(scene: Scene, points: np.ndarray, normal: np.ndarray, shading: np.ndarray,
-                 wo: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Projector light reflected at surface points towards ``wo``.
+@dataclass(frozen=True)
+class ProjectorReach:
+    """Which of N surface points the projector lights, and how: what :func:`direct_light` needs
+    besides the materials, so that scenes that differ only in their materials share it.
 
-    Args:
-        points: (N, 3) surface points, part frame; normal: (N, 3) geometric normals on the side of
-            ``wo``; shading: (N, 3) shading normals; wo: (N, 3) unit outgoing directions; tri: (N,)
-            triangle of each point (its material).
-    Returns:
-        weight (N,) DN at full white (0 where the projector does not reach) and the projector
-        coordinate along the pattern axis (N,) (0 where weight is 0).
-    """
+    ``idx`` (M,) the points lit (in front of the surface, inside the projector's image, not
+    occluded); ``wi`` (M, 3) their unit directions to the projector; ``d2`` (M,) squared distances
+    to it, mm²; ``coord`` (M,) the projector coordinate along the pattern axis, px."""
+
+    n: int
+    idx: np.ndarray
+    wi: np.ndarray
+    d2: np.ndarray
+    coord: np.ndarray
+
+
+def projector_reach(scene: Scene, points: np.ndarray, normal: np.ndarray) -> ProjectorReach:
+    """The :class:`ProjectorReach` of surface ``points`` (N, 3, part frame) with geometric
+    ``normal`` (N, 3) on the viewer's side: one shadow ray per point in front of the projector."""
     n = len(points)
-    weight = np.zeros(n)
-    coord = np.zeros(n)
+    none = ProjectorReach(n, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     if n == 0:
-        return weight, coord
+        return none
     c = scene.centre("projector")
     to_p = c[None] - points
     d2 = np.einsum("ij,ij->i", to_p, to_p)
@@ -231,16 +241,41 @@ def direct_light(scene: Scene, points: np.ndarray, normal: np.ndarray, shading: 
     lit &= (z > 0) & proj.in_image(uv)
     idx = np.flatnonzero(lit)
     if len(idx) == 0:
-        return weight, coord
+        return none
     origin = points[idx] + RAY_OFFSET_MM * normal[idx]
     blocked = scene.part.tracer.occluded(origin, (c[None] - origin), 1.0)
     idx = idx[~blocked]
-    mats = scene.materials.take(tri[idx])
-    cos_i = np.maximum(np.einsum("ij,ij->i", shading[idx], wi[idx]), 0.0)
-    f = brdf(mats, shading[idx], wi[idx], wo[idx])
-    weight[idx] = scene.weight_scale * f * cos_i / d2[idx]
     axis = 0 if proj.pattern_axis == "x" else 1
-    coord[idx] = uv[idx, axis]
+    return ProjectorReach(n, idx, wi[idx], d2[idx], uv[idx, axis])
+
+
+def direct_light(scene: Scene, points: np.ndarray, normal: np.ndarray, shading: np.ndarray,
+                 wo: np.ndarray, tri: np.ndarray, reach: ProjectorReach | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Projector light reflected at surface points towards ``wo``.
+
+    Args:
+        points: (N, 3) surface points, part frame; normal: (N, 3) geometric normals on the side of
+            ``wo``; shading: (N, 3) shading normals; wo: (N, 3) unit outgoing directions; tri: (N,)
+            triangle of each point (its material).
+        reach: the points' :func:`projector_reach` when already found (by a scene of the same
+            geometry and pose, e.g. the same scene with other materials).
+    Returns:
+        weight (N,) DN at full white (0 where the projector does not reach) and the projector
+        coordinate along the pattern axis (N,) (0 where weight is 0).
+    """
+    n = len(points)
+    weight = np.zeros(n)
+    coord = np.zeros(n)
+    reach = projector_reach(scene, points, normal) if reach is None else reach
+    idx = reach.idx
+    if len(idx) == 0:
+        return weight, coord
+    mats = scene.materials.take(tri[idx])
+    cos_i = np.maximum(np.einsum("ij,ij->i", shading[idx], reach.wi), 0.0)
+    f = brdf(mats, shading[idx], reach.wi, wo[idx])
+    weight[idx] = scene.weight_scale * f * cos_i / reach.d2
+    coord[idx] = reach.coord
     return weight, coord
 
 
@@ -249,7 +284,9 @@ def direct_paths(scene: Scene, hits: CameraHits) -> PathSet:
     n = len(hits.uv)
     weight, coord = np.zeros(n), np.zeros(n)
     h = np.flatnonzero(hits.hit)
-    w, c = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h], hits.tri[h])
+    if hits.reach is None:
+        hits.reach = projector_reach(scene, hits.point[h], hits.normal[h])
+    w, c = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h], hits.tri[h], hits.reach)
     weight[h], coord[h] = w, c
     vertex = np.where(hits.hit[:, None], hits.point, 0.0)
     return PathSet(weight[:, None], coord[:, None], vertex[:, None, :])
@@ -281,3 +318,22 @@ def camera_signal(scene: Scene, camera: str, uv: np.ndarray, pixel_ids: np.ndarr
         if a is not None:
             signal += a[None, :]
     return signal, hits
+
+
+def flat_signal(scene: Scene, hits: CameraHits) -> np.ndarray:
+    """(P,) the flat (full-white) pattern's signal at camera samples already traced, by a scene
+    without terms: ``camera_signal(scene, ...)[0][-1]`` without tracing the camera again or
+    computing the fringe patterns. ``hits`` may come from another scene of the same geometry and
+    pose (the high-reflection variant of a scene differs only in its materials), and their
+    projector reach with them. The same arithmetic as :func:`camera_signal`, so the same values
+    to the last bit."""
+    if scene.terms:
+        raise ValueError("flat_signal: the scene has physics terms; use camera_signal")
+    n = len(hits.uv)
+    h = np.flatnonzero(hits.hit)
+    if hits.reach is None:
+        hits.reach = projector_reach(scene, hits.point[h], hits.normal[h])
+    w = np.zeros(n)
+    w[h], _ = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h], hits.tri[h],
+                           hits.reach)
+    return flat_pattern_signal(w)

@@ -56,27 +56,31 @@ def noise_stream(seed: int, camera: int, pattern: int) -> int:
 
 
 def expose(signal: np.ndarray, sensor: Sensor, pixel_ids: np.ndarray, seed: int, camera: int,
-           noise: bool = True, normals: dict | None = None) -> np.ndarray:
+           noise: bool = True, normals: dict | None = None, patterns=None) -> np.ndarray:
     """(K, P) signal in DN (float) to (K, P) recorded DN (float64 holding integers 0..max_dn).
 
     ``pixel_ids``: (P,) flat indices of the pixels in their full-resolution image (noise keys).
     ``normals``: a dict this call fills with the standard normals it draws (and reuses where
     filled): the same pixels exposed again (another exposure time of one pose) draw the same
     numbers, so passing one dict to each such call saves the hashing.
+    ``patterns``: the pattern index of each of the K rows (default 0..K−1), which keys its noise:
+    exposing only some patterns of a stack gives exactly their rows of the whole stack's result.
     """
     signal = np.asarray(signal, np.float64)
     out = np.empty_like(signal)
     keys = np.asarray(pixel_ids, np.uint64)
     normals = {} if normals is None else normals
-    z = None
-    for k in range(signal.shape[0]):
+    rows = range(signal.shape[0]) if patterns is None else [int(j) for j in patterns]
+    if len(rows) != signal.shape[0]:
+        raise ValueError(f"expose: {len(rows)} pattern indices for {signal.shape[0]} rows")
+    for k, j in enumerate(rows):
         s = np.maximum(signal[k], 0.0)
         if noise:
-            if k % 2 == 0:  # patterns 2j and 2j + 1 share one hash (Box–Muller's two outputs)
-                z = normals.get(k)
-                if z is None:
-                    z = normals[k] = keyed_normal_pair(keys, noise_stream(seed, camera, k))
+            pair = j - j % 2  # patterns 2i and 2i + 1 share one hash (Box–Muller's two outputs)
+            z = normals.get(pair)
+            if z is None:
+                z = normals[pair] = keyed_normal_pair(keys, noise_stream(seed, camera, pair))
             sigma = np.sqrt(s / sensor.electrons_per_dn + sensor.read_noise_dn ** 2)
-            s = s + sigma * z[k % 2]
+            s = s + sigma * z[j % 2]
         np.clip(np.rint(s), 0, sensor.max_dn, out=out[k])
     return out
