@@ -111,9 +111,9 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
     hr = Scene.build(part, scanner, config, seed=seed, hr=True)
     flat = spec.n_patterns      # the flat pattern's index in the stack
     factors = [float(e) / float(config.exposure_us) for e in exposures_us]
-    intens = [[] for _ in factors]
-    phases = [[] for _ in factors]
-    flats = [{} for _ in factors]
+    # columns of F_light: 13 intensities per camera, then φ123 left, right, true, then the flats
+    out = [np.empty((len(tri), len(LIGHT_NAMES))) for _ in factors]
+    flat_col = {("pbr", c): 29 + i for i, c in enumerate(DEVICES)} | {("hr", c): 31 + i for i, c in enumerate(DEVICES)}
     for ci, camera in enumerate(DEVICES):
         uv, pix = feature_pixels(part, scanner, config, tri, camera)
         uniq, inverse = np.unique(pix, return_inverse=True)
@@ -128,19 +128,17 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
         for k, factor in enumerate(factors):
             sig = signal if factor == 1.0 else signal * factor
             images = expose(sig, sensor, uniq, seed, ci, noise, normals)
-            intens[k].append(images[:-1, inverse].T)
-            phases[k].append(heterodyne_phase(images, spec)[inverse])
-            flats[k][("pbr", camera)] = images[-1, inverse]
+            out[k][:, 13 * ci:13 * ci + 13] = images[:-1, inverse].T
+            out[k][:, 26 + ci] = heterodyne_phase(images, spec)[inverse]
+            out[k][:, flat_col[("pbr", camera)]] = images[-1, inverse]
             sig = signal_hr if factor == 1.0 else signal_hr * factor
-            flats[k][("hr", camera)] = expose(sig, sensor, uniq, seed + 1000, ci, noise, normals_hr, [flat])[0, inverse]
+            out[k][:, flat_col[("hr", camera)]] = expose(sig, sensor, uniq, seed + 1000, ci, noise, normals_hr,
+                                                         [flat])[0, inverse]
     u_true, _ = scanner.projector.project(config.to_scanner(part.barycentres[tri]))
     axis = 0 if scanner.projector.pattern_axis == "x" else 1
     phi_true = 2 * np.pi * u_true[:, axis] / spec.columns
-    out = []
-    for k in range(len(factors)):
-        cols = intens[k] + [phases[k][0][:, None], phases[k][1][:, None], phi_true[:, None]]
-        cols += [flats[k][(kk, c)][:, None] for kk in ("pbr", "hr") for c in DEVICES]
-        out.append(np.concatenate(cols, axis=1))
+    for o in out:
+        o[:, 28] = phi_true
     return out
 
 
