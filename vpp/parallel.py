@@ -11,6 +11,8 @@ a pool of processes gives the same matrices as one process, bit for bit (the tes
 costly to make and cannot be pickled), the tasks and results travel by pickle. Workers are
 started with ``spawn``, never ``fork``: Embree's and PyTorch's thread pools do not survive a fork.
 With ``workers`` ≤ 1 (the default everywhere) nothing is started and the same code runs inline.
+Each worker traces with its share of the cores (``VPP_THREADS`` = cores ÷ workers, unless set):
+two workers on two cores each with two Embree threads would only fight over them.
 A script that calls the library with ``workers`` > 1 needs Python's usual ``if __name__ ==
 "__main__":`` guard around its top level (a spawned process imports the script again).
 """
@@ -18,14 +20,18 @@ A script that calls the library with ``workers`` > 1 needs Python's usual ``if _
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterator, Sequence
 
 _SHARED = None
 
 
-def _init(init: Callable, init_args: tuple) -> None:
+def _init(init: Callable, init_args: tuple, threads: int = 0) -> None:
     global _SHARED
+    if threads and "VPP_THREADS" not in os.environ:
+        # this process's share of the cores for Embree (read when its tracers are built)
+        os.environ["VPP_THREADS"] = str(threads)
     _SHARED = init(*init_args)
 
 
@@ -45,7 +51,11 @@ def pool_map(fn: Callable, tasks: Sequence, workers: int, init: Callable, init_a
             yield fn(shared, t)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init, initargs=(init, init_args)) as pool:
+    from vpp.simulation.raytrace import default_threads
+
+    threads = max(1, default_threads() // workers)   # N workers on N cores: one tracing thread each
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
+                             initargs=(init, init_args, threads)) as pool:
         futures = [pool.submit(_call, fn, t) for t in tasks]
         try:
             for f in futures:

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Reproduce the shipped coverage model, vpp/data/models/scpnet_cpu.pt (see that folder's README).
+#
+#   bash scripts/shipped_model.sh [WORK_DIR]      (default WORK_DIR: ./shipped-model)
+#
+# 1. Reality-twin scans of the four example parts: 8 poses of the sphere cap each, at the
+#    planner's four exposures (250, 1000, 4000, 16000 µs), every scan its own twin setup
+#    (128 scans, ~16 min with 2 workers on a 2-core machine; resumable).
+# 2. 3DSCP-Net at CPU size trained on poses 0-6 of every part, validated on pose 7 of every part
+#    (a whole pose held out: the exposures of one pose are not independent samples),
+#    barycentres relative to each scan's mean (a part's CAD origin is arbitrary); ~15 min.
+# 3. The unseen-pose test set the RESULTS table uses: 4 other poses of the Stair, Cylinder and
+#    Car (48 scans), and `vpp evaluate` of the new model on it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+WORK=${1:-shipped-model}
+[ -x .venv/bin/vpp ] || bash scripts/setup.sh
+VPP=.venv/bin/vpp
+EX=vpp/data/examples
+$VPP dataset $EX/pocket/part.step $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+    --out "$WORK/train" --poses 8 --scale 0.25 --edge-length 1.0 --workers 2 --seed 1
+train=() val=()
+for p in pocket stair cylinder car; do
+    train+=("$WORK"/train/$p/scan_00[0-6]_*.npz)
+    val+=("$WORK"/train/$p/scan_007_*.npz)
+done
+$VPP train "${train[@]}" --val "${val[@]}" --out "$WORK/scpnet_cpu.pt" --m 8 --depth 4 --voxel-size 0.6 \
+    --lr 1e-3 --batch 4 --epochs 30 --patience 8 --seed 0 --centre-points
+$VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+    --out "$WORK/test" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed 0
+$VPP evaluate "$WORK/test" --model "$WORK/scpnet_cpu.pt" --out "$WORK/evaluate.json"
