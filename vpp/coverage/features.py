@@ -111,9 +111,8 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
     hr = Scene.build(part, scanner, config, seed=seed, hr=True)
     flat = spec.n_patterns      # the flat pattern's index in the stack
     factors = [float(e) / float(config.exposure_us) for e in exposures_us]
-    # columns of F_light: 13 intensities per camera, then φ123 left, right, true, then the flats
     out = [np.empty((len(tri), len(LIGHT_NAMES))) for _ in factors]
-    flat_col = {("pbr", c): 29 + i for i, c in enumerate(DEVICES)} | {("hr", c): 31 + i for i, c in enumerate(DEVICES)}
+    col = {name: i for i, name in enumerate(LIGHT_NAMES)}
     for ci, camera in enumerate(DEVICES):
         uv, pix = feature_pixels(part, scanner, config, tri, camera)
         uniq, inverse = np.unique(pix, return_inverse=True)
@@ -125,20 +124,21 @@ def light_features_exposures(part: Part, scanner: Scanner, config: ScanConfig, t
         signal_hr = flat_signal(hr, hits)[None]
         normals: dict = {}              # the exposures of one pose draw the same keyed normals
         normals_hr: dict = {}
+        i0 = col[f"{camera}_I00"]
         for k, factor in enumerate(factors):
             sig = signal if factor == 1.0 else signal * factor
             images = expose(sig, sensor, uniq, seed, ci, noise, normals)
-            out[k][:, 13 * ci:13 * ci + 13] = images[:-1, inverse].T
-            out[k][:, 26 + ci] = heterodyne_phase(images, spec)[inverse]
-            out[k][:, flat_col[("pbr", camera)]] = images[-1, inverse]
+            out[k][:, i0:i0 + spec.n_patterns] = images[:-1, inverse].T
+            out[k][:, col[f"phi123_{camera}"]] = heterodyne_phase(images, spec)[inverse]
+            out[k][:, col[f"flat_pbr_{camera}"]] = images[-1, inverse]
             sig = signal_hr if factor == 1.0 else signal_hr * factor
-            out[k][:, flat_col[("hr", camera)]] = expose(sig, sensor, uniq, seed + 1000, ci, noise, normals_hr,
+            out[k][:, col[f"flat_hr_{camera}"]] = expose(sig, sensor, uniq, seed + 1000, ci, noise, normals_hr,
                                                          [flat])[0, inverse]
     u_true, _ = scanner.projector.project(config.to_scanner(part.barycentres[tri]))
     axis = 0 if scanner.projector.pattern_axis == "x" else 1
     phi_true = 2 * np.pi * u_true[:, axis] / spec.columns
     for o in out:
-        o[:, 28] = phi_true
+        o[:, col["phi123_true"]] = phi_true
     return out
 
 

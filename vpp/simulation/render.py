@@ -217,7 +217,6 @@ class ProjectorReach:
     occluded); ``wi`` (M, 3) their unit directions to the projector; ``d2`` (M,) squared distances
     to it, mm²; ``coord`` (M,) the projector coordinate along the pattern axis, px."""
 
-    n: int
     idx: np.ndarray
     wi: np.ndarray
     d2: np.ndarray
@@ -228,7 +227,7 @@ def projector_reach(scene: Scene, points: np.ndarray, normal: np.ndarray) -> Pro
     """The :class:`ProjectorReach` of surface ``points`` (N, 3, part frame) with geometric
     ``normal`` (N, 3) on the viewer's side: one shadow ray per point in front of the projector."""
     n = len(points)
-    none = ProjectorReach(n, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    none = ProjectorReach(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     if n == 0:
         return none
     c = scene.centre("projector")
@@ -246,7 +245,7 @@ def projector_reach(scene: Scene, points: np.ndarray, normal: np.ndarray) -> Pro
     blocked = scene.part.tracer.occluded(origin, (c[None] - origin), 1.0)
     idx = idx[~blocked]
     axis = 0 if proj.pattern_axis == "x" else 1
-    return ProjectorReach(n, idx, wi[idx], d2[idx], uv[idx, axis])
+    return ProjectorReach(idx, wi[idx], d2[idx], uv[idx, axis])
 
 
 def direct_light(scene: Scene, points: np.ndarray, normal: np.ndarray, shading: np.ndarray,
