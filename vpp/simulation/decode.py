@@ -133,9 +133,20 @@ def heterodyne_phase(images, spec: FringeSpec) -> np.ndarray:
         raise ValueError(f"heterodyne_phase: expected {spec.n_patterns} fringe images (and the flat one), "
                          f"got shape {images.shape}")
     fringe = images[: spec.n_patterns]
-    phi1, phi2, phi3 = (_phase_sums(np.asarray(fringe[sl], np.float64), np.asarray(d, np.float64))[0]
-                        for sl, d in zip(spec.slices, spec.shifts))
-    return _wrap_turn(_wrap_turn(phi3 - phi2) - _wrap_turn(phi2 - phi1))
+    phases = np.stack([_phase_sums(np.asarray(fringe[sl], np.float64), np.asarray(d, np.float64))[0]
+                       for sl, d in zip(spec.slices, spec.shifts)])
+    return _heterodyne(phases)[1]
+
+
+def _heterodyne(phases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(φ32, φ123) of the three wrapped phases ``phases`` (3, *S): ``φ21 = wrap(φ2 − φ1)``,
+    ``φ32 = wrap(φ3 − φ2)``, ``φ123 = wrap(φ32 − φ21)``. Phases in [0, 2π) have differences in
+    (−2π, 2π), which :func:`_wrap_turn` wraps without a division; other input goes through
+    :func:`wrap`."""
+    phi1, phi2, phi3 = phases
+    w = _wrap_turn if np.all((phases >= 0) & (phases < TWO_PI)) else wrap   # NaN compares False
+    phi32 = w(phi3 - phi2)
+    return phi32, w(phi32 - w(phi2 - phi1))
 
 
 def _unwrap_with(coarse: np.ndarray, f_coarse: int, fine: np.ndarray, f_fine: int) -> np.ndarray:
@@ -165,18 +176,9 @@ def unwrap_heterodyne(phases, spec: FringeSpec) -> tuple[np.ndarray, np.ndarray]
     if phases.ndim < 1 or phases.shape[0] != 3:
         raise ValueError(f"unwrap_heterodyne: expected phases of shape (3, ...), got shape {phases.shape}")
     f1, f2, f3 = spec.frequencies
-    phi1, phi2, phi3 = phases
-    # wrapped phases lie in [0, 2π), so their differences in (−2π, 2π)
-    if np.all((phases >= 0) & (phases < TWO_PI)):     # wrapped phases (NaN compares False)
-        phi21 = _wrap_turn(phi2 - phi1)
-        phi32 = _wrap_turn(phi3 - phi2)
-        phi123 = _wrap_turn(phi32 - phi21)
-    else:
-        phi21 = wrap(phi2 - phi1)
-        phi32 = wrap(phi3 - phi2)
-        phi123 = wrap(phi32 - phi21)
+    phi32, phi123 = _heterodyne(phases)
     unwrapped32 = _unwrap_with(phi123, 1, phi32, f3 - f2)
-    unwrapped3 = _unwrap_with(unwrapped32, f3 - f2, phi3, f3)
+    unwrapped3 = _unwrap_with(unwrapped32, f3 - f2, phases[2], f3)
     column = unwrapped3 / TWO_PI * spec.periods[2]
     c = spec.columns
     column = np.mod(column + 0.5, c) - 0.5

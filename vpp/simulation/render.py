@@ -278,15 +278,22 @@ def direct_light(scene: Scene, points: np.ndarray, normal: np.ndarray, shading: 
     return weight, coord
 
 
-def direct_paths(scene: Scene, hits: CameraHits) -> PathSet:
-    """The direct term of a camera's samples as a one-path-per-sample :class:`PathSet`."""
+def _direct_at_hits(scene: Scene, hits: CameraHits) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`direct_light` at every camera sample (P,), 0 on a miss; the hits' projector reach
+    is found once and kept on them."""
     n = len(hits.uv)
     weight, coord = np.zeros(n), np.zeros(n)
     h = np.flatnonzero(hits.hit)
     if hits.reach is None:
         hits.reach = projector_reach(scene, hits.point[h], hits.normal[h])
-    w, c = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h], hits.tri[h], hits.reach)
-    weight[h], coord[h] = w, c
+    weight[h], coord[h] = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h],
+                                       hits.tri[h], hits.reach)
+    return weight, coord
+
+
+def direct_paths(scene: Scene, hits: CameraHits) -> PathSet:
+    """The direct term of a camera's samples as a one-path-per-sample :class:`PathSet`."""
+    weight, coord = _direct_at_hits(scene, hits)
     vertex = np.where(hits.hit[:, None], hits.point, 0.0)
     return PathSet(weight[:, None], coord[:, None], vertex[:, None, :])
 
@@ -328,11 +335,4 @@ def flat_signal(scene: Scene, hits: CameraHits) -> np.ndarray:
     to the last bit."""
     if scene.terms:
         raise ValueError("flat_signal: the scene has physics terms; use camera_signal")
-    n = len(hits.uv)
-    h = np.flatnonzero(hits.hit)
-    if hits.reach is None:
-        hits.reach = projector_reach(scene, hits.point[h], hits.normal[h])
-    w = np.zeros(n)
-    w[h], _ = direct_light(scene, hits.point[h], hits.normal[h], hits.shading[h], hits.wo[h], hits.tri[h],
-                           hits.reach)
-    return flat_pattern_signal(w)
+    return flat_pattern_signal(_direct_at_hits(scene, hits)[0])
