@@ -104,6 +104,8 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
+    ap.add_argument("--learned-objective", choices=("expected", "threshold"), default="expected",
+                    help="what learned plans count (vpp plan --learned-objective; default expected)")
     ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "
                                                                "plan's estimate from setups it has not seen)")
     ap.add_argument("--no-loo", action="store_true", help="MODEL~K plans without their leave-one-out estimate "
@@ -155,7 +157,8 @@ def main() -> None:
                          robust=int(robust or 0), shortlist=args.shortlist, progress=say, max_poses=args.max_poses,
                          exposures_per_pose=int(per_pose or 1), cache_dir=args.cache,
                          robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0,
-                         leave_one_out=not args.no_loo, workers=args.workers)
+                         leave_one_out=not args.no_loo, workers=args.workers,
+                         learned_objective=args.learned_objective)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
@@ -212,7 +215,8 @@ def main() -> None:
             print(f"{name:10}{variant[:24]:25}{r['ftr_rate']:>8.0%}{p.robot_poses:>7}{r['extra_poses_mean']:>7.2f}{seconds:>8.0f}"
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "first_draw": args.first_draw, "scale": args.scale,
-                                                       "edge_length": args.edge_length, "cache": args.cache},
+                                                       "edge_length": args.edge_length, "cache": args.cache,
+                                                       "learned_objective": args.learned_objective},
                                           "results": results}, indent=2) + "\n")
 
 

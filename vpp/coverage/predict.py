@@ -90,7 +90,9 @@ def predict_features(fs, checkpoint, n_triangles: int):
 
 
 def load_predictor(path=None, seed: int = 0):
-    """A function (part, scanner, config) → (T,) bool covered, for the planner."""
+    """A function (part, scanner, config) → (T,) bool covered, for the planner, with
+    ``.exposures`` (the covered masks of one pose at several exposures, traced once) and
+    ``.expected`` (their calibrated probabilities)."""
     import os
 
     import torch
@@ -108,7 +110,18 @@ def load_predictor(path=None, seed: int = 0):
         theoretically visible triangles, when known)."""
         return [r[2] for r in predict_exposures(part, scanner, config, exposures_us, ck, seed, visible)]
 
+    def expected(part, scanner, config, exposures_us, visible=None):
+        """The calibrated covered probabilities (:func:`vpp.coverage.train.calibrated`; the
+        network's own without a calibration in the checkpoint) of one pose at several exposures,
+        0 where not theoretically visible: the expected covered share of each triangle."""
+        from vpp.coverage.train import calibrated
+
+        cal = ck.meta.get("calibration")
+        return [calibrated(r[1], cal) * r[0] for r in predict_exposures(part, scanner, config, exposures_us, ck, seed,
+                                                                       visible)]
+
     predictor.exposures = exposures
+    predictor.expected = expected
 
     predictor.checkpoint = ck
     # the file it came from: a worker process of the planner loads the same model from it

@@ -120,6 +120,43 @@ def calibrate_threshold(probabilities: list[np.ndarray], samples) -> tuple[float
     return best
 
 
+#: Bins of the probability calibration (:func:`calibrate_probabilities`).
+CALIBRATION_BINS = 50
+
+
+def calibrate_probabilities(probabilities: list[np.ndarray], samples, bins: int = CALIBRATION_BINS) -> dict:
+    """The map from the network's covered probability to the covered frequency observed on
+    ``samples`` (validation scans), for the planner's expected coverage.
+
+    The balanced loss (inverse class frequency) trains a decision boundary, not a probability:
+    its outputs overstate coverage where the covered class is rare and understate it where it is
+    common. The map is fitted as isotonic regression (``scipy.optimize.isotonic_regression``,
+    non-decreasing) of the labels' mean on the probability's mean in ``bins`` equal bins, weighted
+    by the triangles in each bin. Returns the knots ``{"p": [...], "q": [...]}`` (interpolated
+    linearly by :func:`calibrated`, constant beyond the end knots) and the triangles and scans it
+    was fitted on."""
+    from scipy.optimize import isotonic_regression
+
+    p = np.concatenate(probabilities) if probabilities else np.zeros(0)
+    y = np.concatenate([s.labels for s in samples]).astype(float) if samples else np.zeros(0)
+    if p.size == 0:
+        return {"p": [], "q": [], "triangles": 0, "scans": 0}
+    b = np.minimum((p * bins).astype(np.int64), bins - 1)
+    n = np.bincount(b, minlength=bins).astype(float)
+    keep = n > 0
+    mp = np.bincount(b, p, bins)[keep] / n[keep]
+    my = np.bincount(b, y, bins)[keep] / n[keep]
+    q = isotonic_regression(my, weights=n[keep], increasing=True).x
+    return {"p": mp.tolist(), "q": np.asarray(q).tolist(), "triangles": int(p.size), "scans": len(samples)}
+
+
+def calibrated(probability: np.ndarray, calibration: dict | None) -> np.ndarray:
+    """``probability`` through the map of :func:`calibrate_probabilities` (unchanged without one)."""
+    if not calibration or not calibration.get("p"):
+        return np.asarray(probability, float)
+    return np.interp(probability, calibration["p"], calibration["q"])
+
+
 def predict_samples(model, normalizer, samples, group: int = 5, threshold: float = 0.5) -> list[np.ndarray]:
     """Per-triangle covered predictions (bool) of each sample."""
     return [p >= threshold for p in probability_samples(model, normalizer, samples, group)]
@@ -199,17 +236,20 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         elif epoch - best_epoch >= patience:
             say(f"early stop: no better validation Fβ for {patience} epochs (best {best:.3f} at {best_epoch})")
             break
-    if not calibrate:
-        return {"best_epoch": best_epoch, "best_val_fbeta": best, "history": history, "threshold": 0.5}
-    # the decision threshold, chosen on the validation scans with the best weights (opt-in: on a
+    # with the best weights: the map from probability to covered frequency on the validation
+    # scans (the planner's expected coverage), and, opt-in, the decision threshold (on a
     # validation set of 8 scans it was measured to overfit, benchmarks/RESULTS.md)
     from vpp.coverage.net import load_checkpoint
 
     ck = load_checkpoint(out_path)
-    threshold, fb = calibrate_threshold(probability_samples(ck.model, normalizer, va, group), va)
-    save_checkpoint(out_path, ck.model, normalizer, dict(ck.model.config), {**ck.meta, "threshold": threshold,
-                                                                             "val_fbeta_at_threshold": fb})
-    say(f"decision threshold {threshold:.2f} (validation Fβ per configuration {fb:.3f})")
+    prob = probability_samples(ck.model, normalizer, va, group)
+    meta = {**ck.meta, "calibration": calibrate_probabilities(prob, va)}
+    threshold = 0.5
+    if calibrate:
+        threshold, fb = calibrate_threshold(prob, va)
+        meta.update(threshold=threshold, val_fbeta_at_threshold=fb)
+        say(f"decision threshold {threshold:.2f} (validation Fβ per configuration {fb:.3f})")
+    save_checkpoint(out_path, ck.model, normalizer, dict(ck.model.config), meta)
     return {"best_epoch": best_epoch, "best_val_fbeta": best, "history": history, "threshold": threshold}
 
 
@@ -234,13 +274,18 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
     rows: dict[str, list] = {"fov": [], "hpr": [], "nominal simulation": []}
     for s in samples:
         for name in rows:
-            rows[name].append(metrics(s.baselines[name], s.labels))
+            rows[name].append(_scored(s.baselines[name], s.labels))
     if ck is not None:
         t0 = time.perf_counter()
-        preds = predict_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5),
-                                ck.meta.get("threshold", 0.5))
+        prob = probability_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5))
+        preds = [p >= ck.meta.get("threshold", 0.5) for p in prob]
         seconds = (time.perf_counter() - t0) / max(len(samples), 1)
-        rows["3DSCP-Net"] = [metrics(p, s.labels) for p, s in zip(preds, samples)]
+        rows["3DSCP-Net"] = [_scored(p, s.labels) for p, s in zip(preds, samples)]
+        # the planner's expected coverage: the calibrated probabilities' mean against the share covered
+        cal = ck.meta.get("calibration")
+        for r, p, s in zip(rows["3DSCP-Net"], prob, samples):
+            r["expected_coverage_error"] = abs(float(np.mean(calibrated(p, cal))) - float(np.mean(s.labels)))
+            r["raw_expected_coverage_error"] = abs(float(np.mean(p)) - float(np.mean(s.labels)))
         say(f"3DSCP-Net inference {seconds:.3f} s per configuration")
     if gbt_train_files:
         try:
@@ -252,16 +297,28 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
             X = np.concatenate([s.raw for s in tr])
             y = np.concatenate([s.labels for s in tr])
             clf = HistGradientBoostingClassifier(max_iter=200, random_state=0).fit(X, y)
-            rows["gradient boosting"] = [metrics(clf.predict(s.raw).astype(bool), s.labels) for s in samples]
+            rows["gradient boosting"] = [_scored(clf.predict(s.raw).astype(bool), s.labels) for s in samples]
     return {name: mean_metrics(r) for name, r in rows.items()} | {"configurations": len(samples)}
 
 
+def _scored(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
+    """:func:`metrics` and the error of the covered share: |predicted share − recorded share| of
+    the visible triangles, what a planner counting on the prediction is off by on this scan."""
+    return metrics(pred, label) | {"coverage_error": abs(float(np.mean(pred)) - float(np.mean(label)))}
+
+
 def format_table(report: dict) -> str:
-    lines = [f"{'method':22}{'recall':>9}{'precision':>11}{'accuracy':>10}{'Fβ':>8}"]
+    lines = [f"{'method':22}{'recall':>9}{'precision':>11}{'accuracy':>10}{'Fβ':>8}{'|Δcov|':>9}"]
     for name, m in report.items():
         if isinstance(m, dict) and m:
-            lines.append(f"{name:22}{m['recall']:>9.3f}{m['precision']:>11.3f}{m['accuracy']:>10.3f}{m['fbeta']:>8.3f}")
-    lines.append(f"({report.get('configurations', 0)} configurations; Fβ with β = 1/√2, averaged per configuration)")
+            lines.append(f"{name:22}{m['recall']:>9.3f}{m['precision']:>11.3f}{m['accuracy']:>10.3f}{m['fbeta']:>8.3f}"
+                         + (f"{m['coverage_error']:>9.3f}" if "coverage_error" in m else ""))
+    net = report.get("3DSCP-Net") or {}
+    if "expected_coverage_error" in net:
+        lines.append(f"3DSCP-Net expected coverage (mean of its calibrated probabilities): |Δcov| "
+                     f"{net['expected_coverage_error']:.3f} (uncalibrated {net['raw_expected_coverage_error']:.3f})")
+    lines.append(f"({report.get('configurations', 0)} configurations; Fβ with β = 1/√2, |Δcov| the error of the "
+                 "covered share of the visible triangles; averaged per configuration)")
     return "\n".join(lines)
 
 

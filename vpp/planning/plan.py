@@ -55,6 +55,8 @@ from vpp.simulation.scanner import Scanner
 #: A face that cannot reach its requirement is planned for this share of what every reachable
 #: candidate together covers of it (all of it would take every candidate that sees a sliver).
 BEST_EFFORT = 0.9
+#: What ``coverage="learned"`` counts (:func:`plan`'s ``learned_objective``).
+LEARNED_OBJECTIVES = ("expected", "threshold")
 
 
 @dataclass
@@ -147,7 +149,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          candidate_options: dict | None = None, progress: Callable[[str], None] | None = None,
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
-         holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None) -> Plan:
+         holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
+         learned_objective: str = "expected") -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -159,8 +162,16 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     ``workers``: the simulated or learned coverage matrix and the what-if scans in that many
     processes (:mod:`vpp.parallel`), the same plan as one. ``candidate_roi``: the ROI whose faces
     the candidate poses are generated around (default ``roi``; :mod:`vpp.planning.setups` plans a
-    setup for some specs from the candidates it screened for more)."""
+    setup for some specs from the candidates it screened for more). ``learned_objective``: with
+    ``coverage="learned"``, ``"expected"`` counts each face's expected coverage from the model's
+    calibrated probabilities (:mod:`vpp.planning.expected`), ``"threshold"`` the union of its
+    thresholded predictions."""
+    from vpp.planning.expected import LEVELS, instance
     from vpp.planning.setcover import group_coverage, solve
+
+    if learned_objective not in LEARNED_OBJECTIVES:
+        raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
+    levels = LEVELS if coverage == "learned" and learned_objective == "expected" else 0
 
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
@@ -172,7 +183,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
-                        predictor=predictor, progress=say, terms=terms, workers=workers) if cands else None
+                        predictor=predictor, progress=say, terms=terms, workers=workers, levels=levels) if cands else None
     req = face_requirements(roi)
     groups, group_faces = [], []
     for f, r in sorted(req.items()):
@@ -185,16 +196,20 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     if A is not None and A.shape[0]:
         areas = part.areas[roi_idx]
         rows = np.arange(A.shape[0])
+        # expected coverage: the probability levels as K blocks of boolean columns, one group per
+        # face over all of them (module expected); each group's requirement is the same
+        A, areas_A, groups_A = instance(A, areas, groups, levels) if levels else (A, areas, groups)
         # a face that no candidate set can give its requirement is planned for the most it can
         # get (BEST_EFFORT of what every candidate together covers), its specs then unreachable
-        best = group_coverage(A, areas, groups, range(A.shape[0]))
+        best = group_coverage(A, areas_A, groups_A, range(A.shape[0]))
         unmet_groups = {g for g, (_, r) in enumerate(groups) if best[g] + 1e-9 < r}
-        groups_plan = [(idx, BEST_EFFORT * best[g] if g in unmet_groups else r) for g, (idx, r) in enumerate(groups)]
-        A_opt, areas_opt, groups_opt = A, areas, groups_plan
+        need = [BEST_EFFORT * best[g] if g in unmet_groups else r for g, (_, r) in enumerate(groups)]
+        groups_plan = [(idx, need[g]) for g, (idx, _) in enumerate(groups_A)]
+        A_opt, areas_opt, groups_opt = A, areas_A, groups_plan
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
-                part, scanner, cands, roi_mask, A, areas, groups_plan, cost, robust, shortlist, seed, scale, say,
-                cache_dir, robust_margin, workers)
+                part, scanner, cands, roi_mask, A, areas_A, groups_plan, cost, robust, shortlist, seed, scale, say,
+                cache_dir, robust_margin, workers, plain=(areas, [(idx, need[g]) for g, (idx, _) in enumerate(groups)]))
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -231,6 +246,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                   # with N = 1 a view scanned at two exposures is one robot pose (two scans)
                   "redundancy": int(redundancy), "robot_poses": len({cands[members[j][0]].view for j in chosen}),
                   "exposures_per_pose": int(exposures_per_pose)}
+        if coverage == "learned":
+            solver["learned_objective"] = learned_objective
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
@@ -265,8 +282,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         from vpp.planning.refine import refine_poses
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
-                               predictor=predictor, robot=robot, progress=say, terms=terms)
-        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms)
+                               predictor=predictor, robot=robot, progress=say, terms=terms, levels=levels)
+        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, levels=levels)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
         met = lambda cov: {f for f, r in req.items() if face_coverage(part, cov, [f])[f] + 1e-9 >= r}  # noqa: E731
@@ -275,7 +292,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         else:
             say("refinement lost a face requirement: kept the unrefined poses")
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
-                                 models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms)
+                                 models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,
+                                 levels=levels)
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
@@ -416,9 +434,11 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
 
 
 def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, n_views, seed, scale, say,
-                     cache_dir=None, margin: float = 0.0, workers: int = 1):
+                     cache_dir=None, margin: float = 0.0, workers: int = 1, plain=None):
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
-    rows of the base matrix beside their K what-if setups' matrices."""
+    rows of the base matrix beside their K what-if setups' matrices. ``plain``: the (areas,
+    groups) of one column per ROI triangle, as the what-if matrices have them, when the base
+    matrix's differ (expected coverage's probability levels)."""
     from vpp.planning.robust import scenario_seeds, shortlist_views, stack
     from vpp.planning.setcover import greedy_cover, group_coverage
     from vpp.planning.whatif import scenario_matrices
@@ -430,13 +450,14 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     seeds = scenario_seeds(seed, k)
     S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
                           cache_dir=cache_dir, workers=workers)
-    A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups)
+    s_areas, s_groups = plain if plain is not None else (areas, groups)
+    A_opt, areas_opt, groups_opt = stack(A[rows], S, areas, groups, s_areas, s_groups)
     if margin > 0:
         # each setup's requirement raised by the margin, no higher than its short list can give
         n = len(groups)
         for b, M in enumerate(S, start=1):
-            best = group_coverage(M, areas, groups, range(M.shape[0]))
-            for g, (idx, r) in enumerate(groups):
+            best = group_coverage(M, s_areas, s_groups, range(M.shape[0]))
+            for g, (idx, r) in enumerate(s_groups):
                 if best[g] + 1e-9 >= r:
                     groups_opt[b * n + g] = (groups_opt[b * n + g][0], max(r, min(r + margin, float(best[g]))))
     return A_opt, areas_opt, groups_opt, rows, {"setups": int(k), "setup_seeds": seeds, "views": len(views),
@@ -461,14 +482,18 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
 
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,
-                       predictor: Callable | None = None, models=("fov", "simulated"), terms=()) -> dict[str, np.ndarray]:
-    """Model → (T,) bool union over the poses of the triangles each model predicts covered."""
+                       predictor: Callable | None = None, models=("fov", "simulated"), terms=(),
+                       levels: int = 0) -> dict[str, np.ndarray]:
+    """Model → (T,) bool union over the poses of the triangles each model predicts covered; with
+    ``levels``, ``learned`` is instead the (T,) float expected covered share under comonotone
+    scans (:mod:`vpp.planning.expected`): the highest quantised calibrated probability over the poses."""
+    from vpp.planning.expected import share, to_levels
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig
     from vpp.simulation.virtual import VirtualScanner
 
-    out = {m: np.zeros(part.n_triangles, bool) for m in models}
+    out = {m: np.zeros(part.n_triangles, float if m == "learned" and levels else bool) for m in models}
     vs = VirtualScanner(scanner, terms, seed=seed, scale=scale)
     for p in poses:
         cfg = ScanConfig(p.T_part_scanner, p.exposure_us)
@@ -477,6 +502,9 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
             out["fov"] |= vis
         if "simulated" in out:
             out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points), mask=vis)
-        if "learned" in out and predictor is not None:
+        if "learned" in out and predictor is not None and levels:
+            prob = predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0]
+            out["learned"] = np.maximum(out["learned"], share(to_levels(prob, levels), levels) * vis)
+        elif "learned" in out and predictor is not None:
             out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
     return out

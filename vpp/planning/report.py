@@ -88,8 +88,10 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     if covered is None:
         covered = plan.covered.get("simulated", np.zeros(part.n_triangles, bool))
     colors = np.tile(OTHER, (part.n_triangles, 1))
-    colors[roi_mask & covered] = COVERED
-    colors[roi_mask & ~covered] = MISSED
+    # bool covered, or the expected covered share (learned expected coverage): blended
+    w = np.asarray(covered, float)[roi_mask, None]
+    colors[roi_mask] = w * COVERED + (1 - w) * MISSED
+    graded = np.asarray(covered).dtype != bool
     direction, up = view_frame(plan.solver.get("part_in_base"))
     img = overview_picture(part, scanner, colors, [p.T_part_scanner for p in plan.poses], direction=direction, up=up)
     png = _png(img)
@@ -171,7 +173,7 @@ solver {e(str(solver.get('status')))}, objective {solver.get('objective')}, boun
 gap {solver.get('gap')}, {solver.get('seconds_total', 0):.1f} s in all.
 Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}{setups_line}</p>
 <p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
-<span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered
+<span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered{' (blends: the expected covered share)' if graded else ''}
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
 <img id="coverage" alt="part coloured by predicted coverage with the poses as frusta" src="data:image/png;base64,{b64}">
 {''.join(setup_imgs)}

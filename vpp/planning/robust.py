@@ -83,14 +83,23 @@ def shortlist_views(A: sparse.csr_matrix, areas: np.ndarray, groups, candidates:
     return picked
 
 
-def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.ndarray, groups):
-    """The robust set-cover instance: columns = the base matrix's then each setup's, areas tiled,
-    groups repeated per block with their columns offset (the base groups first, in order)."""
-    n = A.shape[1]
+def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.ndarray, groups,
+          scenario_areas=None, scenario_groups=None):
+    """The robust set-cover instance: columns = the base matrix's then each setup's, groups
+    repeated per block with their columns offset (the base groups first, in order). The setups'
+    blocks have ``scenario_areas`` and ``scenario_groups`` (default: the base's ``areas`` and
+    ``groups``; they differ when the base is an expected-coverage instance of several columns per
+    triangle, :func:`vpp.planning.expected.instance`), the same number of groups in every block."""
+    s_areas = np.asarray(areas if scenario_areas is None else scenario_areas, float)
+    s_groups = groups if scenario_groups is None else scenario_groups
+    if len(s_groups) != len(groups):
+        raise ValueError(f"the setups' blocks need as many groups as the base ({len(s_groups)} against {len(groups)})")
+    n0, n = A.shape[1], len(s_areas)
     blocks = [sparse.csr_matrix(A, dtype=bool)] + [sparse.csr_matrix(S, dtype=bool) for S in scenarios]
     A_all = sparse.hstack(blocks, format="csr")
-    areas_all = np.tile(np.asarray(areas, float), len(blocks))
-    groups_all = [(np.asarray(idx) + b * n, r) for b in range(len(blocks)) for idx, r in groups]
+    areas_all = np.concatenate([np.asarray(areas, float)] + [s_areas] * len(scenarios))
+    groups_all = [(np.asarray(idx), r) for idx, r in groups]
+    groups_all += [(np.asarray(idx) + n0 + b * n, r) for b in range(len(scenarios)) for idx, r in s_groups]
     return A_all, areas_all, groups_all
 
 

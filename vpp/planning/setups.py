@@ -241,6 +241,6 @@ def _combine(roi, plans: list[Plan], where, up_of, spec_setup, seconds: float) -
     covered = {}
     for p in plans:
         for m, c in p.covered.items():
-            covered[m] = covered.get(m, np.zeros(len(c), bool)) | c
+            covered[m] = np.maximum(covered.get(m, np.zeros(len(c), c.dtype)), c)   # bool, or expected shares
     return Plan(poses, specs, plans[0].coverage_model, solver, dict(plans[0].inputs, setups=len(plans)), covered,
                 sum(p.candidates for p in plans), setup_plans=plans)
