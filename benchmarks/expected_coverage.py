@@ -9,10 +9,10 @@ coverage is computed four ways:
 
 - *threshold*: the union of the thresholded predictions (covered when p ≥ the checkpoint's
   threshold), what the planner counted until session 12;
-- *expected*: Σ a·max_j q_j / Σ a with q the calibrated probabilities quantised to the planner's
-  levels (:mod:`vpp.planning.expected`), what it counts now;
-- *raw max*: the same with the network's own probabilities (no calibration);
-- *independent*: Σ a·(1 − Π_j (1 − q_j)) / Σ a, independent scans.
+- *independent*: the expected coverage of independent scans from the calibrated probabilities
+  q, over the planner's scenarios (:mod:`vpp.planning.expected`): what it counts now;
+- *comonotone*: the same with scans whose outcomes go together (Σ a·max_j q_j / Σ a);
+- *uncalibrated*: *independent* with the network's own probabilities.
 
 The table gives each face's required and twin-mean coverage and the four predictions; the last
 lines the mean absolute error of each against the twin's mean over the faces, and the faces whose
@@ -29,14 +29,14 @@ import numpy as np
 
 from vpp.coverage.predict import _load, predict
 from vpp.coverage.train import calibrated
-from vpp.planning.expected import share, to_levels
+from vpp.planning.expected import union_share
 from vpp.planning.plan import Plan
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
 
 ROOT = Path(__file__).resolve().parents[1]
-WAYS = ("threshold", "expected", "raw max", "independent")
+WAYS = ("threshold", "independent", "comonotone", "uncalibrated")
 
 
 def predictions(part, scanner, plan: Plan, ck) -> dict[str, np.ndarray]:
@@ -49,11 +49,12 @@ def predictions(part, scanner, plan: Plan, ck) -> dict[str, np.ndarray]:
         raw.append(p * vis)
         seen.append(vis)
     raw = np.array(raw)
-    cq = np.array([calibrated(p, cal) * v for p, v in zip(raw, seen)])
+    cq = [calibrated(p, cal) * v for p, v in zip(raw, seen)]
+    ids = list(range(len(cq)))
     return {"threshold": (raw >= threshold).any(axis=0).astype(float),
-            "expected": share(to_levels(cq)).max(axis=0),
-            "raw max": share(to_levels(raw)).max(axis=0),
-            "independent": 1.0 - np.prod(1.0 - cq, axis=0)}
+            "independent": union_share(cq, ids),
+            "comonotone": union_share(cq, ids, union="comonotone"),
+            "uncalibrated": union_share(list(raw), ids)}
 
 
 def main() -> None:

@@ -106,6 +106,8 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
     ap.add_argument("--learned-objective", choices=("expected", "threshold"), default="expected",
                     help="what learned plans count (vpp plan --learned-objective; default expected)")
+    ap.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
+                    help="expected coverage's union (vpp plan --learned-union; default independent)")
     ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "
                                                                "plan's estimate from setups it has not seen)")
     ap.add_argument("--no-loo", action="store_true", help="MODEL~K plans without their leave-one-out estimate "
@@ -158,7 +160,7 @@ def main() -> None:
                          exposures_per_pose=int(per_pose or 1), cache_dir=args.cache,
                          robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0,
                          leave_one_out=not args.no_loo, workers=args.workers,
-                         learned_objective=args.learned_objective)
+                         learned_objective=args.learned_objective, learned_union=args.learned_union)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
@@ -216,7 +218,8 @@ def main() -> None:
                   f"   weakest faces (met rate): " + ", ".join(f"{f} {v:.0%}" for v, f in short), flush=True)
     Path(args.out).write_text(json.dumps({"settings": {"draws": args.draws, "first_draw": args.first_draw, "scale": args.scale,
                                                        "edge_length": args.edge_length, "cache": args.cache,
-                                                       "learned_objective": args.learned_objective},
+                                                       "learned_objective": args.learned_objective,
+                                                       "learned_union": args.learned_union},
                                           "results": results}, indent=2) + "\n")
 
 

@@ -8,82 +8,118 @@ import pytest
 import scipy.sparse as sp
 
 from vpp.coverage.train import calibrate_probabilities, calibrated
-from vpp.planning.expected import LEVELS, instance, share, to_levels
+from vpp.planning.expected import SCENARIOS, instance, scenario_hits, to_units, union_share
 from vpp.planning.robust import stack
 from vpp.planning.setcover import group_coverage, solve
 
 
-def test_levels_round_each_probability_to_the_nearest_fifth():
-    p = np.array([0.0, 0.099, 0.1, 0.29, 0.3, 0.5, 0.69, 0.7, 0.9, 1.0, 1.2, -0.1])
-    assert to_levels(p, 5).tolist() == [0, 0, 1, 1, 2, 3, 3, 4, 5, 5, 5, 0]
-    assert share(to_levels(p, 5), 5)[5] == pytest.approx(0.6)
-    assert to_levels(np.array([0.26]), 2).tolist() == [1]      # levels 0.25 and 0.75 of K = 2
+def test_probabilities_are_stored_in_units_of_a_250th():
+    p = np.array([0.0, 0.001, 0.002, 0.5, 0.999, 1.0, 1.3, -0.2])
+    assert to_units(p).tolist() == [0, 0, 0, 125, 250, 250, 250, 0]
 
 
-def _random_levels(rng, n_c, n_t, density=0.5):
-    Q = rng.integers(0, LEVELS + 1, size=(n_c, n_t)) * (rng.random((n_c, n_t)) < density)
-    return Q.astype(np.uint8)
+def test_each_scan_covers_a_triangle_in_its_share_of_the_scenarios():
+    """Stratified draws: over the S scenarios a scan covers a triangle of probability p in
+    floor(S·p) or ceil(S·p) of them, never more or fewer."""
+    rng = np.random.default_rng(0)
+    units = rng.integers(0, 251, 5000).astype(np.uint8)
+    hits = scenario_hits(units, rng.integers(0, 40, 5000), np.arange(5000), seed=3)
+    n = hits.sum(axis=0)
+    sp_ = units / 250 * SCENARIOS
+    assert np.all((n >= np.floor(sp_ - 1e-9)) & (n <= np.ceil(sp_ + 1e-9)))
+    assert abs(n.mean() / SCENARIOS - (units / 250).mean()) < 0.01
 
 
-def _expected_by_hand(Q, areas, idx, chosen):
-    """Σ a_i max_{j∈chosen} share(Q_ji) / Σ a_i over a face's triangles: comonotone scans."""
+@pytest.mark.parametrize("union,both", [("independent", 0.5 * 0.4), ("comonotone", 0.4)])
+def test_two_scans_outcomes_are_independent_or_go_together(union, both):
+    """Two scans of p = 0.5 and 0.4 on 40 000 triangles: the share of (triangle, scenario) pairs
+    covered by both is p₁p₂ = 0.20 when independent, min = 0.40 when comonotone; either way
+    the union's expected share is what the rule says, 1 − 0.5·0.6 or 0.5."""
+    n = 40_000
+    tri = np.arange(n)
+    a = scenario_hits(np.full(n, 125, np.uint8), np.zeros(n, np.int64), tri, seed=1, union=union)
+    b = scenario_hits(np.full(n, 100, np.uint8), np.ones(n, np.int64), tri, seed=1, union=union)
+    assert (a & b).mean() == pytest.approx(both, abs=0.01)
+    u = union_share([np.full(n, 0.5), np.full(n, 0.4)], [0, 1], seed=1, union=union)
+    assert u.mean() == pytest.approx(1 - 0.5 * 0.6 if union == "independent" else 0.5, abs=0.01)
+    with pytest.raises(ValueError, match="union"):
+        scenario_hits(np.full(3, 1, np.uint8), np.zeros(3, np.int64), np.arange(3), union="mean")
+
+
+def _random_probs(rng, n_c, n_t, density=0.5):
+    return rng.random((n_c, n_t)) * (rng.random((n_c, n_t)) < density)
+
+
+def _expected_by_hand(probs, areas, idx, chosen, seed=0, triangles=None):
+    """A face's covered share over the scenarios by ``chosen``, from union_share (what the
+    report shows), against which the instance's group coverage is checked."""
     if not len(chosen):
         return 0.0
-    best = share(Q[list(chosen)][:, idx].max(axis=0))
-    return float((areas[idx] * best).sum() / areas[idx].sum())
+    n = probs.shape[1]
+    tri = np.arange(n) if triangles is None else triangles
+    full = [np.zeros(tri.max() + 1) for _ in chosen]
+    for f, j in zip(full, chosen):
+        f[tri] = probs[j]
+    u = union_share(full, list(chosen), seed=seed)[tri]
+    return float((areas[idx] * u[idx]).sum() / areas[idx].sum())
 
 
-def test_the_instance_counts_each_face_at_its_expected_coverage():
+def test_the_instance_counts_each_face_as_the_report_does():
     rng = np.random.default_rng(3)
-    Q = _random_levels(rng, 6, 40)
+    probs = _random_probs(rng, 6, 40)
     areas = rng.uniform(0.5, 2.0, 40)
     groups = [(np.arange(0, 25), 0.5), (np.arange(20, 40), 0.3)]      # overlapping faces count each
-    A, areas_k, groups_k = instance(sp.csr_matrix(Q), areas, groups)
-    assert A.shape == (6, 40 * LEVELS) and len(groups_k) == 2
-    for chosen in ([], [0], [2, 5], [0, 1, 3], range(6)):
-        got = group_coverage(A, areas_k, groups_k, chosen)
-        want = [_expected_by_hand(Q, areas, idx, list(chosen)) if len(list(chosen)) else 0.0 for idx, _ in groups]
+    tri = np.arange(100, 140)                                            # columns are these triangles
+    A, areas_s, groups_s = instance(sp.csr_matrix(to_units(probs)), areas, groups, seed=4, triangles=tri)
+    assert A.shape == (6, 40 * SCENARIOS) and len(groups_s) == 2
+    for chosen in ([], [0], [2, 5], [0, 1, 3], list(range(6))):
+        got = group_coverage(A, areas_s, groups_s, chosen)
+        want = [_expected_by_hand(probs, areas, idx, chosen, seed=4, triangles=tri) for idx, _ in groups]
         assert got == pytest.approx(want, abs=1e-12)
+    # and it is the expected coverage under independence, up to the sampling of 8 scenarios
+    exact = 1 - np.prod(1 - probs, axis=0)
+    g = group_coverage(A, areas_s, groups_s, range(6))[0]
+    assert g == pytest.approx((areas[:25] * exact[:25]).sum() / areas[:25].sum(), abs=0.05)
 
 
 def test_the_exact_cover_of_expected_coverage_equals_brute_force():
-    """The fewest scans whose comonotone expected coverage meets each face, searched by the ILP
-    on the level blocks, against every subset tried by hand on the probabilities themselves."""
+    """The fewest scans whose expected coverage (over the scenarios) meets each face, searched
+    by the ILP on the scenario blocks, against every subset tried by hand."""
     for seed in range(4):
         rng = np.random.default_rng(seed)
         n_c, n_t = 7, 30
-        Q = _random_levels(rng, n_c, n_t, 0.4)
+        probs = _random_probs(rng, n_c, n_t, 0.4)
         areas = rng.uniform(0.5, 2.0, n_t)
         groups = [(np.arange(0, 15), 0.45), (np.arange(15, 30), 0.35)]
         best = None
         for k in range(1, n_c + 1):
             for sub in itertools.combinations(range(n_c), k):
-                if all(_expected_by_hand(Q, areas, idx, sub) >= r - 1e-12 for idx, r in groups):
+                if all(_expected_by_hand(probs, areas, idx, sub) >= r - 1e-12 for idx, r in groups):
                     best = k
                     break
             if best:
                 break
-        A, areas_k, groups_k = instance(sp.csr_matrix(Q), areas, groups)
-        res = solve(A, areas_k, groups_k, time_limit=10)
+        A, areas_s, groups_s = instance(sp.csr_matrix(to_units(probs)), areas, groups)
+        res = solve(A, areas_s, groups_s, time_limit=10)
         if best is None:
             assert res.unmet
             continue
         assert len(res.chosen) == best and res.feasible
-        assert all(_expected_by_hand(Q, areas, idx, res.chosen) >= r - 1e-9 for idx, r in groups)
+        assert all(_expected_by_hand(probs, areas, idx, res.chosen) >= r - 1e-9 for idx, r in groups)
 
 
 def test_what_if_blocks_beside_an_expected_base_keep_their_own_columns():
     rng = np.random.default_rng(5)
-    Q = _random_levels(rng, 4, 10)
+    probs = _random_probs(rng, 4, 10)
     areas = rng.uniform(1.0, 2.0, 10)
     groups = [(np.arange(0, 6), 0.4), (np.arange(6, 10), 0.2)]
     S = [sp.csr_matrix(rng.random((4, 10)) < 0.4) for _ in range(2)]
-    base = instance(sp.csr_matrix(Q), areas, groups)
+    base = instance(sp.csr_matrix(to_units(probs)), areas, groups)
     A, a, g = stack(base[0], S, base[1], base[2], areas, groups)
-    assert A.shape == (4, 10 * LEVELS + 20) and len(g) == 6
+    assert A.shape == (4, 10 * SCENARIOS + 20) and len(g) == 6
     chosen = [1, 3]
     cov = group_coverage(A, a, g, chosen)
-    assert cov[:2] == pytest.approx([_expected_by_hand(Q, areas, idx, chosen) for idx, _ in groups])
+    assert cov[:2] == pytest.approx([_expected_by_hand(probs, areas, idx, chosen) for idx, _ in groups])
     for b, M in enumerate(S):
         assert cov[2 + 2 * b: 4 + 2 * b] == pytest.approx(group_coverage(M, areas, groups, chosen))
     with pytest.raises(ValueError, match="as many groups"):

@@ -296,7 +296,7 @@ def test_plan_json_loads_back(box, tmp_path):
     assert q.robot_poses == p.robot_poses and q.ok == p.ok
 
 
-@pytest.mark.parametrize("model", ["simulated", "learned", "levels"])
+@pytest.mark.parametrize("model", ["simulated", "learned", "probabilities"])
 def test_coverage_matrix_in_worker_processes_equals_one_process(model):
     """The views' nominal scans (or the learned model's predictions, or its probability levels,
     the model loaded again in each process from its file) in two processes give the matrix of
@@ -311,15 +311,15 @@ def test_coverage_matrix_in_worker_processes_equals_one_process(model):
     mask = np.ones(part.n_triangles, bool)
     cands = generate_candidates(part, scanner, mask, seed=0, **{**OPTS, "exposures_us": (1000.0, 4000.0)})[:6]
     pred = load_predictor(seed=2) if model != "simulated" else None
-    kw = dict(scale=0.15, seed=2, predictor=pred, levels=5 if model == "levels" else 0)
-    name = "learned" if model == "levels" else model
+    kw = dict(scale=0.15, seed=2, predictor=pred, probabilities=model == "probabilities")
+    name = "learned" if model == "probabilities" else model
     one = coverage_matrix(part, scanner, cands, mask, name, **kw)
     two = coverage_matrix(part, scanner, cands, mask, name, workers=2, **kw)
     assert len({c.view for c in cands}) >= 2 and one.nnz > 0
     assert (one != two).nnz == 0
-    if model == "levels":     # levels 1..5 where the model sees a chance, none outside visibility
+    if model == "probabilities":     # uint8 units of 1/250 where the model sees a chance, none unseen
         fov = coverage_matrix(part, scanner, cands, mask, "fov")
-        assert one.dtype == np.uint8 and set(np.unique(one.data)) <= set(range(1, 6))
+        assert one.dtype == np.uint8 and one.data.min() >= 1 and len(np.unique(one.data)) > 20
         assert (one.astype(bool) > fov).nnz == 0
 
 
@@ -357,12 +357,12 @@ def test_an_unreachable_face_says_whether_the_poses_see_it(box):
 
 def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     """The learned plan under its default objective: each face's reported learned coverage is
-    the comonotone expected coverage of the chosen poses, recomputed here from the predictor's
-    calibrated probabilities (the highest quantised one over the poses, area-weighted), and the
-    spec's status follows it; the same poses' thresholded union is reported only under
-    ``learned_objective="threshold"``."""
+    the expected coverage of the chosen poses over the scenarios, recomputed here from the
+    predictor's calibrated probabilities (union_share of the poses' candidates), close to
+    1 − Π(1 − p) of independent scans, and the spec's status follows it; the thresholded union
+    is reported only under ``learned_objective="threshold"``."""
     from vpp.coverage.predict import load_predictor
-    from vpp.planning.expected import share, to_levels
+    from vpp.planning.expected import union_share
     from vpp.simulation.config import ScanConfig
 
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
@@ -370,19 +370,22 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     pred = load_predictor()
     opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
     p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts)
-    assert p.solver["learned_objective"] == "expected" and p.poses
-    best = np.zeros(box.n_triangles)
-    for q in p.poses:
-        cfg = ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us)
-        best = np.maximum(best, share(to_levels(pred.expected(box, Scanner.preset(), cfg, [q.exposure_us])[0])))
+    assert p.solver["learned_objective"] == "expected" and p.solver["learned_union"] == "independent" and p.poses
+    probs = [pred.expected(box, Scanner.preset(), ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us),
+                           [q.exposure_us])[0] for q in p.poses]
+    best = union_share(probs, [q.candidate for q in p.poses], seed=0)
     assert np.array_equal(p.covered["learned"], best)
+    exact = 1 - np.prod(1 - np.array(probs), axis=0)
+    top = box.face_ids == 1
+    # the 8 scenarios' sampling error, a few % of the face on a mesh of large triangles
+    assert (box.areas * best)[top].sum() == pytest.approx((box.areas * exact)[top].sum(), abs=0.03 * box.areas[top].sum())
     for s in p.specs:
         f = s["faces"][0]
         m = box.face_ids == f
         want = float((box.areas[m] * best[m]).sum() / box.areas[m].sum())
         assert s["predicted"]["learned"][str(f)] == pytest.approx(want, abs=1e-12)
         assert (s["status"] == "ok") == (want + 1e-9 >= s["required_coverage"])
-    assert np.array_equal(best * 5, np.round(best * 5)) and best.max() > 0    # shares on the 5 levels
+    assert np.array_equal(best * 8, np.round(best * 8)) and best.max() > 0    # shares of 8 scenarios
     t = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
              learned_objective="threshold")
     assert t.solver["learned_objective"] == "threshold" and t.covered["learned"].dtype == bool

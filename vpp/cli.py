@@ -229,7 +229,8 @@ def cmd_plan(args) -> int:
                    holdout=args.holdout if args.robust else 0, cache_dir=cache_dir,
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                    predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
-                   leave_one_out=not args.no_leave_one_out, learned_objective=args.learned_objective)
+                   leave_one_out=not args.no_leave_one_out, learned_objective=args.learned_objective,
+                   learned_union=args.learned_union)
     if args.setups > 1 or args.part_up == "auto":
         from vpp.planning.setups import plan_setups
 
@@ -438,6 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learned-objective", choices=("expected", "threshold"), default="expected",
                    help="with --coverage learned: count each face's expected coverage from the model's "
                         "calibrated probabilities (default), or the union of its thresholded predictions")
+    p.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
+                   help="expected coverage of several scans: their outcomes independent (default), or "
+                        "going together (each triangle's highest probability: more cautious)")
     p.add_argument("--max-poses", type=int, default=None, help="at most this many poses")
     p.add_argument("--refine", action="store_true", help="nlopt refinement of the chosen poses (slower)")
     p.add_argument("--terms", default=None,

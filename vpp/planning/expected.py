@@ -4,26 +4,36 @@
 when p ≥ 0.5) and taking the union over the chosen scans is wrong in both directions on glossy
 metal, as the reality twin's executions measured (``benchmarks/expected_coverage.py``): a face
 the network gives p ≈ 0.2 everywhere (a vertical side that glints in places no one can say in
-advance) counts as not covered at all, though about a fifth of it is acquired; a face given
-p ≈ 0.6–0.7 everywhere counts as fully covered, though a third of it is missed. With
+advance) counts as not covered at all, though part of it is acquired; a face given p ≈ 0.6–0.7
+everywhere counts as fully covered, though a third of it is missed. With
 ``learned_objective="expected"`` the planner counts instead the *expected* covered share of each
-face, from probabilities calibrated on validation scans (:func:`vpp.coverage.train.calibrate_probabilities`).
+face, from probabilities calibrated on validation scans
+(:func:`vpp.coverage.train.calibrate_probabilities`; the balanced loss makes the network's own
+overstate coverage: 0.7–0.8 means 0.56–0.64 covered on training, validation and test scans alike).
 
-**The union of several scans.** The scans of one execution share its setup (the part's batch of
-material, its tool marks, the room, the optics), so their outcomes are positively correlated: a
-face that is dull today is dull in every pose. Independence (1 − Π(1 − p)) would let five views
-of p = 0.2 promise 67 % of a face that the twin acquires a fifth of. The planner takes the
-strongest positive dependence instead (comonotone outcomes): triangle i is then covered by a set
-S of scans with probability max_{j∈S} p_ij, a lower bound on the union's probability under any
-dependence, and the face's expected coverage is Σ_i a_i max_{j∈S} p_ij / Σ_i a_i.
+**The union of several scans** depends on how their outcomes go together, which one scan's
+probability does not say. Two models (``union``):
 
-**As a set cover.** E[max_j p_ij] = ∫₀¹ 1[max_j p_ij ≥ τ] dτ; on K levels τ_k = (k − ½)/K it is
-(1/K) Σ_k 1[some chosen j has p_ij ≥ τ_k]: the union coverage of K thresholded matrices, each
-triangle's area split K ways. That is the exact set cover of :mod:`vpp.planning.setcover` on K
-blocks of columns (:func:`instance`): its reduction, core, bounds and one-set-per-pose constraint
-all apply unchanged, and the model is exact for the quantised probabilities (each triangle's p
-rounded to the nearest multiple of 1/K). :data:`LEVELS` = 5: ±0.1 per triangle, averaging out
-over a face.
+- ``"independent"`` (default): triangle i is missed by a set S of scans with probability
+  Π_{j∈S} (1 − p_ij). Measured on the executed plans of the stair and the cylinder (20 faces,
+  20 executions each), it predicts the twin's mean coverage within 0.069 on average, and calls no
+  requirement met that the twin's mean misses (the thresholded union: 0.217, four such faces).
+- ``"comonotone"``: the strongest positive dependence, covered with probability max_{j∈S} p_ij,
+  a lower bound on the union under any dependence. It is too cautious on top faces, whose misses
+  (glare, saturation) move with the view: 0.60 predicted where the twin acquires 0.99.
+
+**As a set cover: sampled scenarios.** The expected coverage is the mean, over draws of every
+scan's outcome, of the union coverage of that draw. :func:`instance` draws S scenarios and stacks
+their boolean matrices as S blocks of columns, each triangle's area split S ways, one group per
+face over all blocks: the exact set cover of :mod:`vpp.planning.setcover` then meets each face's
+requirement on the scenarios' mean (sample average approximation; its reduction, core, bounds and
+one-set-per-pose constraint apply unchanged). The draws are stratified: scan j covers triangle i
+in scenario s when u < p_ij with u = ((s + k_ij) mod S + v_ij) / S, k_ij and v_ij hashed from (seed, j,
+i), so each scan covers each triangle in round(S·p_ij) ± 1 of the S scenarios (one scan's expected
+coverage is exact to 1/S per triangle, averaging out over a face), independently of the other
+scans' draws. Under ``"comonotone"`` k and v depend on i alone, and the union in scenario s is
+u_is < max_j p_ij. The draws are a function of (seed, candidate, triangle, scenario) only, so the
+plan's report recomputes exactly what the set cover counted (:func:`union_share`).
 """
 
 from __future__ import annotations
@@ -31,36 +41,85 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-#: Probability levels of the expected-coverage set cover (see the module docstring).
-LEVELS = 5
+#: Scenarios of the expected-coverage set cover (see the module docstring).
+SCENARIOS = 8
+#: Probabilities are stored in the coverage matrix as uint8 in units of 1/RESOLUTION.
+RESOLUTION = 250
+UNIONS = ("independent", "comonotone")
+
+_MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
-def to_levels(probability: np.ndarray, levels: int = LEVELS) -> np.ndarray:
-    """(T,) uint8: how many of the levels τ_k = (k − ½)/K, k = 1..K, each probability reaches
-    (its value rounded to the nearest multiple of 1/K, in units of 1/K)."""
+def to_units(probability: np.ndarray) -> np.ndarray:
+    """(T,) uint8: probabilities in [0, 1] in units of 1/:data:`RESOLUTION` (rounded)."""
     p = np.clip(np.asarray(probability, float), 0.0, 1.0)
-    return np.floor(p * levels + 0.5).astype(np.uint8)
+    return np.rint(p * RESOLUTION).astype(np.uint8)
 
 
-def share(level: np.ndarray, levels: int = LEVELS) -> np.ndarray:
-    """The expected covered share of triangles at these levels (:func:`to_levels`): level / K."""
-    return np.asarray(level, float) / levels
+def _mix(x: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser on uint64 (a bijective hash; wraps modulo 2⁶⁴)."""
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return x ^ (x >> np.uint64(31))
 
 
-def instance(Q: sp.spmatrix, areas: np.ndarray, groups, levels: int = LEVELS):
-    """The set-cover instance of expected coverage from ``Q`` (n_candidates, n_triangles) uint8
-    levels: columns ``[Q ≥ 1 | Q ≥ 2 | … | Q ≥ K]``, areas tiled and divided by K, each group's
-    triangles in every block. Its union coverage of a group is the face's expected coverage under
-    comonotone scans (module docstring), as :func:`vpp.planning.setcover.group_coverage` reports it."""
-    Q = sp.csr_matrix(Q)
-    n = Q.shape[1]
+def _draws(seed: int, cand: np.ndarray, tri: np.ndarray, union: str, scenarios: int):
+    """(k, v): each (candidate, triangle)'s stratum offset in [0, S) and position in [0, 1)."""
+    if union not in UNIONS:
+        raise ValueError(f"union must be one of {UNIONS}, got {union!r}")
+    c = np.zeros_like(tri, dtype=np.uint64) if union == "comonotone" else np.asarray(cand).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        base = _mix(np.uint64(int(seed) & 0xFFFFFFFF) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(1))
+        h = _mix(base ^ _mix(c * np.uint64(0xD6E8FEB86659FD93) + np.asarray(tri).astype(np.uint64)))
+        h2 = _mix(h + np.uint64(0x9E3779B97F4A7C15))
+    k = (h % np.uint64(scenarios)).astype(np.int64)
+    v = (h2 >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+    return k, v
+
+
+def scenario_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, seed: int = 0,
+                  union: str = "independent", scenarios: int = SCENARIOS) -> np.ndarray:
+    """(S, n) bool: whether scan ``cand[n]`` covers triangle ``tri[n]`` in each scenario, for
+    probabilities ``p_units`` (uint8, :func:`to_units`)."""
+    k, v = _draws(seed, cand, tri, union, scenarios)
+    p = np.asarray(p_units, float) / RESOLUTION
+    s = np.arange(scenarios)[:, None]
+    return (((s + k[None, :]) % scenarios) + v[None, :]) / scenarios < p[None, :]
+
+
+def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
+             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None):
+    """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
+    probabilities (:func:`to_units`; rows are candidate indices, column c is triangle
+    ``triangles[c]``, default c, as the draws are hashed from them):
+    S scenario blocks of boolean columns, areas tiled and divided by S, each group's triangles in
+    every block. Its union coverage of a group is the face's expected coverage averaged over the
+    scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it."""
+    P = sp.csr_matrix(P)
+    n = P.shape[1]
+    rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+    tri = P.indices if triangles is None else np.asarray(triangles, np.int64)[P.indices]
+    hits = scenario_hits(P.data, rows, tri, seed, union, scenarios)
     blocks = []
-    for k in range(1, levels + 1):
-        B = Q.copy()
-        B.data = (B.data >= k)
+    for s in range(scenarios):
+        B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
         B.eliminate_zeros()
-        blocks.append(B.astype(bool))
-    A = sp.hstack(blocks, format="csr") if blocks else sp.csr_matrix((Q.shape[0], 0), dtype=bool)
-    areas_k = np.tile(np.asarray(areas, float) / levels, levels)
-    groups_k = [(np.concatenate([np.asarray(idx, np.int64) + k * n for k in range(levels)]), r) for idx, r in groups]
-    return A, areas_k, groups_k
+        blocks.append(B)
+    A = sp.hstack(blocks, format="csr") if blocks else sp.csr_matrix((P.shape[0], 0), dtype=bool)
+    areas_s = np.tile(np.asarray(areas, float) / scenarios, scenarios)
+    groups_s = [(np.concatenate([np.asarray(idx, np.int64) + s * n for s in range(scenarios)]), r) for idx, r in groups]
+    return A, areas_s, groups_s
+
+
+def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: int = 0, union: str = "independent",
+                scenarios: int = SCENARIOS) -> np.ndarray:
+    """(T,) float: each triangle's covered share over the scenarios by the union of scans with
+    these (T,) probabilities and candidate indices: what :func:`instance` counts for them."""
+    n = len(probabilities[0]) if probabilities else 0
+    covered = np.zeros((scenarios, n), bool)
+    for p, c in zip(probabilities, candidates):
+        units = to_units(p)
+        tri = np.flatnonzero(units)
+        covered[:, tri] |= scenario_hits(units[tri], np.full(len(tri), int(c)), tri, seed, union, scenarios)
+    return covered.mean(axis=0)

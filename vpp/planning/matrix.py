@@ -12,8 +12,8 @@ Three coverage models (``--coverage``):
   shipped one has) each view is traced once for all its exposures, as for ``simulated``.
 
 The matrix is boolean, candidates × ROI triangles (columns in the order of ``np.flatnonzero(roi)``).
-With ``levels`` K (``learned`` only) it holds instead each triangle's calibrated covered
-probability as uint8 levels (:func:`vpp.planning.expected.to_levels`; 0 is not stored), from
+With ``probabilities`` (``learned`` only) it holds instead each triangle's calibrated covered
+probability as uint8 (:func:`vpp.planning.expected.to_units`; 0 is not stored), from
 ``predictor.expected(part, scanner, config, exposures_us, visible=)``: the input of the
 expected-coverage set cover (:mod:`vpp.planning.expected`).
 """
@@ -39,9 +39,9 @@ MODELS = ("fov", "simulated", "learned")
 def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], roi_mask: np.ndarray,
                     model: str = "fov", scale: float = 0.25, seed: int = 0,
                     predictor: Callable | None = None, progress: Callable[[str], None] | None = None,
-                    terms=(), workers: int = 1, levels: int = 0) -> sparse.csr_matrix:
-    """(n_candidates, n_roi_triangles) boolean CSR matrix, or uint8 levels with ``levels``
-    (see the module docstring).
+                    terms=(), workers: int = 1, probabilities: bool = False) -> sparse.csr_matrix:
+    """(n_candidates, n_roi_triangles) boolean CSR matrix, or uint8 probabilities with
+    ``probabilities`` (see the module docstring).
     ``workers``: the views of ``simulated`` and ``learned`` in that many processes
     (:func:`vpp.parallel.pool_map`; ``learned`` then needs the predictor of
     :func:`vpp.coverage.predict.load_predictor`, which each process loads again from its file);
@@ -52,8 +52,8 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
         raise ValueError(f"coverage model must be one of {MODELS}, got {model!r}")
     if model == "learned" and predictor is None:
         raise ValueError("the learned coverage model needs a predictor")
-    if levels and (model != "learned" or not hasattr(predictor, "expected")):
-        raise ValueError("probability levels need the learned model's predictor (load_predictor)")
+    if probabilities and (model != "learned" or not hasattr(predictor, "expected")):
+        raise ValueError("probabilities need the learned model's predictor (load_predictor)")
     say = progress or (lambda m: None)
     by_view = views_of(candidates)
     reload = (predictor.path, predictor.seed) if hasattr(predictor, "path") else None
@@ -62,9 +62,9 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
     tasks = [(view, [candidates[i] for i in members]) for view, members in by_view.items()]
     if workers > 1:       # each process builds its virtual scanner or loads the model once
         run = pool_map(_view_coverage, tasks, workers, _coverage_init,
-                       (part, scanner, roi_mask, model, scale, seed, terms, reload, None, levels))
+                       (part, scanner, roi_mask, model, scale, seed, terms, reload, None, probabilities))
     else:
-        shared = _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, None, predictor, levels)
+        shared = _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, None, predictor, probabilities)
         run = (_view_coverage(shared, t) for t in tasks)
     covered: dict[int, np.ndarray] = {}
     for k, ((view, members), covs) in enumerate(zip(by_view.items(), run)):
@@ -74,7 +74,8 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
     return roi_matrix(covered, len(candidates), roi_mask)
 
 
-def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, reload, predictor=None, levels=0) -> dict:
+def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, reload, predictor=None,
+                   probabilities=False) -> dict:
     """What the views of one matrix share, built once per process (``reload``: the learned
     predictor's (file, seed), to load it again there)."""
     if model == "learned" and predictor is None:
@@ -83,12 +84,12 @@ def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, reload, p
         predictor = load_predictor(*reload)
     vs = VirtualScanner(scanner, terms, seed=seed, scale=scale) if model == "simulated" else None
     return {"part": part, "scanner": scanner, "roi": roi_mask, "model": model, "vs": vs, "predictor": predictor,
-            "levels": int(levels)}
+            "probabilities": bool(probabilities)}
 
 
 def _view_coverage(shared: dict, task) -> list[np.ndarray]:
     """(T,) bool covered for each candidate of one view (its exposures), by the shared model
-    (uint8 probability levels with ``shared["levels"]``)."""
+    (uint8 probabilities with ``shared["probabilities"]``)."""
     part, scanner, roi_mask, model = shared["part"], shared["scanner"], shared["roi"], shared["model"]
     view, cands = task
     cfg = cands[0].config()
@@ -101,12 +102,11 @@ def _view_coverage(shared: dict, task) -> list[np.ndarray]:
     if model == "fov":
         return [vis] * len(cands)
     if not (vis & roi_mask).any():
-        return [np.zeros(part.n_triangles, np.uint8 if shared.get("levels") else bool)] * len(cands)
-    if shared.get("levels"):
-        from vpp.planning.expected import to_levels
+        return [np.zeros(part.n_triangles, np.uint8 if shared.get("probabilities") else bool)] * len(cands)
+    if shared.get("probabilities"):
+        from vpp.planning.expected import to_units
 
-        return [to_levels(p, shared["levels"]) * vis
-                for p in predictor.expected(part, scanner, cfg, exposures, visible=seen)]
+        return [to_units(p) * vis for p in predictor.expected(part, scanner, cfg, exposures, visible=seen)]
     if model == "simulated":
         scans = shared["vs"].scan_exposures(part, cfg, exposures)
         return covered_triangles_sets(part, [cfg.to_part(s.points) for s in scans], mask=vis & roi_mask)
@@ -126,7 +126,7 @@ def views_of(candidates: list[Candidate]) -> dict[int, list[int]]:
 def roi_matrix(covered: dict[int, np.ndarray], n_candidates: int, roi_mask: np.ndarray) -> sparse.csr_matrix:
     """(n_candidates, n_roi_triangles) bool CSR from candidate index → (T,) bool covered (missing
     candidates cover nothing; triangles outside the ROI are dropped); uint8 CSR of the non-zero
-    values when the arrays are uint8 (probability levels)."""
+    values when the arrays are uint8 (probabilities)."""
     roi_idx = np.flatnonzero(roi_mask)
     col = np.full(len(roi_mask), -1, np.int64)
     col[roi_idx] = np.arange(len(roi_idx))

@@ -150,7 +150,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
-         learned_objective: str = "expected") -> Plan:
+         learned_objective: str = "expected", learned_union: str = "independent") -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -164,14 +164,19 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     the candidate poses are generated around (default ``roi``; :mod:`vpp.planning.setups` plans a
     setup for some specs from the candidates it screened for more). ``learned_objective``: with
     ``coverage="learned"``, ``"expected"`` counts each face's expected coverage from the model's
-    calibrated probabilities (:mod:`vpp.planning.expected`), ``"threshold"`` the union of its
-    thresholded predictions."""
-    from vpp.planning.expected import LEVELS, instance
+    calibrated probabilities (:mod:`vpp.planning.expected`; ``learned_union``: how several scans'
+    outcomes go together, ``"independent"`` or ``"comonotone"``), ``"threshold"`` the union of
+    its thresholded predictions."""
+    from vpp.planning.expected import UNIONS, instance
     from vpp.planning.setcover import group_coverage, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
         raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
-    levels = LEVELS if coverage == "learned" and learned_objective == "expected" else 0
+    if learned_union not in UNIONS:
+        raise ValueError(f"learned_union must be one of {UNIONS}, got {learned_union!r}")
+    # expected coverage's draws (module expected): the same for the set cover and the report
+    expected = ({"seed": seed, "union": learned_union}
+                if coverage == "learned" and learned_objective == "expected" else None)
 
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
@@ -183,7 +188,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
-                        predictor=predictor, progress=say, terms=terms, workers=workers, levels=levels) if cands else None
+                        predictor=predictor, progress=say, terms=terms, workers=workers,
+                        probabilities=expected is not None) if cands else None
     req = face_requirements(roi)
     groups, group_faces = [], []
     for f, r in sorted(req.items()):
@@ -196,9 +202,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     if A is not None and A.shape[0]:
         areas = part.areas[roi_idx]
         rows = np.arange(A.shape[0])
-        # expected coverage: the probability levels as K blocks of boolean columns, one group per
-        # face over all of them (module expected); each group's requirement is the same
-        A, areas_A, groups_A = instance(A, areas, groups, levels) if levels else (A, areas, groups)
+        # expected coverage: sampled scenarios of every scan's outcome as blocks of boolean
+        # columns, one group per face over all of them (module expected), the same requirements
+        A, areas_A, groups_A = (instance(A, areas, groups, triangles=roi_idx, **expected) if expected
+                                else (A, areas, groups))
         # a face that no candidate set can give its requirement is planned for the most it can
         # get (BEST_EFFORT of what every candidate together covers), its specs then unreachable
         best = group_coverage(A, areas_A, groups_A, range(A.shape[0]))
@@ -248,6 +255,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                   "exposures_per_pose": int(exposures_per_pose)}
         if coverage == "learned":
             solver["learned_objective"] = learned_objective
+            if expected:
+                solver["learned_union"] = learned_union
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
@@ -282,8 +291,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         from vpp.planning.refine import refine_poses
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
-                               predictor=predictor, robot=robot, progress=say, terms=terms, levels=levels)
-        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, levels=levels)
+                               predictor=predictor, robot=robot, progress=say, terms=terms,
+                               expected=expected is not None)
+        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
         met = lambda cov: {f for f, r in req.items() if face_coverage(part, cov, [f])[f] + 1e-9 >= r}  # noqa: E731
@@ -293,7 +303,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             say("refinement lost a face requirement: kept the unrefined poses")
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,
-                                 levels=levels)
+                                 expected=expected)
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
@@ -438,7 +448,7 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     """The scenario-robust instance (:mod:`vpp.planning.robust`): the short-listed candidates'
     rows of the base matrix beside their K what-if setups' matrices. ``plain``: the (areas,
     groups) of one column per ROI triangle, as the what-if matrices have them, when the base
-    matrix's differ (expected coverage's probability levels)."""
+    matrix's differ (expected coverage's scenario blocks)."""
     from vpp.planning.robust import scenario_seeds, shortlist_views, stack
     from vpp.planning.setcover import greedy_cover, group_coverage
     from vpp.planning.whatif import scenario_matrices
@@ -483,17 +493,19 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,
                        predictor: Callable | None = None, models=("fov", "simulated"), terms=(),
-                       levels: int = 0) -> dict[str, np.ndarray]:
+                       expected: dict | None = None) -> dict[str, np.ndarray]:
     """Model → (T,) bool union over the poses of the triangles each model predicts covered; with
-    ``levels``, ``learned`` is instead the (T,) float expected covered share under comonotone
-    scans (:mod:`vpp.planning.expected`): the highest quantised calibrated probability over the poses."""
-    from vpp.planning.expected import share, to_levels
+    ``expected`` (``{"seed": …, "union": …}``), ``learned`` is instead the (T,) float expected
+    covered share over the scenarios of :mod:`vpp.planning.expected`, as the set cover counts it
+    (each pose's draws are its ``candidate``'s)."""
+    from vpp.planning.expected import union_share
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig
     from vpp.simulation.virtual import VirtualScanner
 
-    out = {m: np.zeros(part.n_triangles, float if m == "learned" and levels else bool) for m in models}
+    out = {m: np.zeros(part.n_triangles, bool) for m in models}
+    probs = []
     vs = VirtualScanner(scanner, terms, seed=seed, scale=scale)
     for p in poses:
         cfg = ScanConfig(p.T_part_scanner, p.exposure_us)
@@ -502,9 +514,11 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
             out["fov"] |= vis
         if "simulated" in out:
             out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points), mask=vis)
-        if "learned" in out and predictor is not None and levels:
-            prob = predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0]
-            out["learned"] = np.maximum(out["learned"], share(to_levels(prob, levels), levels) * vis)
+        if "learned" in out and predictor is not None and expected:
+            probs.append(predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0])
         elif "learned" in out and predictor is not None:
             out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
+    if "learned" in out and predictor is not None and expected:
+        out["learned"] = (union_share(probs, [p.candidate for p in poses], **expected) if poses
+                          else np.zeros(part.n_triangles))
     return out

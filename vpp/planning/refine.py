@@ -37,9 +37,10 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mask: np.ndarray, model: str,
                  scale: float = 0.2, seed: int = 0, predictor: Callable | None = None, robot=None,
                  max_eval: int = 12, margin_mm: float = 1.0, progress: Callable[[str], None] | None = None,
-                 terms=(), levels: int = 0) -> list[PlannedPose]:
-    """Refined copies of ``poses`` (see the module docstring); ``levels``: the learned model's
-    expected covered area (:mod:`vpp.planning.expected`) instead of its thresholded one."""
+                 terms=(), expected: bool = False) -> list[PlannedPose]:
+    """Refined copies of ``poses`` (see the module docstring); ``expected``: the learned model's
+    expected covered area (its calibrated probabilities, :mod:`vpp.planning.expected`) instead of
+    its thresholded one."""
     import nlopt
 
     from vpp.coverage.label import covered_triangles
@@ -56,11 +57,8 @@ def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mas
         vis = visible(part, scanner, cfg)
         if not (vis & roi_mask).any():
             return vis & roi_mask
-        if model == "learned" and levels:
-            from vpp.planning.expected import share, to_levels
-
-            p = predictor.expected(part, scanner, cfg, [cfg.exposure_us], visible=vis)[0]
-            return share(to_levels(p, levels), levels) * (vis & roi_mask)
+        if model == "learned" and expected:
+            return predictor.expected(part, scanner, cfg, [cfg.exposure_us], visible=vis)[0] * (vis & roi_mask)
         if model == "learned":
             return np.asarray(predictor(part, scanner, cfg), bool) & vis & roi_mask
         try:
