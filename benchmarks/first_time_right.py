@@ -104,8 +104,8 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
-    ap.add_argument("--learned-objective", choices=("expected", "threshold"), default="expected",
-                    help="what learned plans count (vpp plan --learned-objective; default expected)")
+    ap.add_argument("--learned-objective", choices=("threshold", "expected"), default="threshold",
+                    help="what learned plans count (vpp plan --learned-objective; default threshold)")
     ap.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
                     help="expected coverage's union (vpp plan --learned-union; default independent)")
     ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "

@@ -356,11 +356,11 @@ def test_an_unreachable_face_says_whether_the_poses_see_it(box):
 
 
 def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
-    """The learned plan under its default objective: each face's reported learned coverage is
+    """The learned plan under the expected objective: each face's reported learned coverage is
     the expected coverage of the chosen poses over the scenarios, recomputed here from the
     predictor's calibrated probabilities (union_share of the poses' candidates), close to
     1 − Π(1 − p) of independent scans, and the spec's status follows it; the thresholded union
-    is reported only under ``learned_objective="threshold"``."""
+    is reported under the default ``learned_objective="threshold"``."""
     from vpp.coverage.predict import load_predictor
     from vpp.planning.expected import union_share
     from vpp.simulation.config import ScanConfig
@@ -369,7 +369,8 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
                                {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
     pred = load_predictor()
     opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
-    p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts)
+    p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+             learned_objective="expected")
     assert p.solver["learned_objective"] == "expected" and p.solver["learned_union"] == "independent" and p.poses
     probs = [pred.expected(box, Scanner.preset(), ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us),
                            [q.exposure_us])[0] for q in p.poses]
@@ -386,8 +387,7 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
         assert s["predicted"]["learned"][str(f)] == pytest.approx(want, abs=1e-12)
         assert (s["status"] == "ok") == (want + 1e-9 >= s["required_coverage"])
     assert np.array_equal(best * 8, np.round(best * 8)) and best.max() > 0    # shares of 8 scenarios
-    t = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
-             learned_objective="threshold")
+    t = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts)
     assert t.solver["learned_objective"] == "threshold" and t.covered["learned"].dtype == bool
     with pytest.raises(ValueError, match="learned_objective"):
         plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,

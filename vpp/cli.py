@@ -436,9 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coverage", choices=("fov", "simulated", "learned"), default="simulated",
                    help="coverage model the planner optimises (default: simulated)")
     p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
-    p.add_argument("--learned-objective", choices=("expected", "threshold"), default="expected",
-                   help="with --coverage learned: count each face's expected coverage from the model's "
-                        "calibrated probabilities (default), or the union of its thresholded predictions")
+    p.add_argument("--learned-objective", choices=("threshold", "expected"), default="threshold",
+                   help="with --coverage learned: count the union of the model's thresholded predictions "
+                        "(default), or each face's expected coverage from its calibrated probabilities "
+                        "(slower set cover)")
     p.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
                    help="expected coverage of several scans: their outcomes independent (default), or "
                         "going together (each triangle's highest probability: more cautious)")

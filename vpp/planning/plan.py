@@ -56,7 +56,7 @@ from vpp.simulation.scanner import Scanner
 #: candidate together covers of it (all of it would take every candidate that sees a sliver).
 BEST_EFFORT = 0.9
 #: What ``coverage="learned"`` counts (:func:`plan`'s ``learned_objective``).
-LEARNED_OBJECTIVES = ("expected", "threshold")
+LEARNED_OBJECTIVES = ("threshold", "expected")
 
 
 @dataclass
@@ -150,7 +150,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
-         learned_objective: str = "expected", learned_union: str = "independent") -> Plan:
+         learned_objective: str = "threshold", learned_union: str = "independent") -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -163,10 +163,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     processes (:mod:`vpp.parallel`), the same plan as one. ``candidate_roi``: the ROI whose faces
     the candidate poses are generated around (default ``roi``; :mod:`vpp.planning.setups` plans a
     setup for some specs from the candidates it screened for more). ``learned_objective``: with
-    ``coverage="learned"``, ``"expected"`` counts each face's expected coverage from the model's
+    ``coverage="learned"``, ``"threshold"`` (default) counts the union of the model's thresholded
+    predictions, ``"expected"`` each face's expected coverage from the model's
     calibrated probabilities (:mod:`vpp.planning.expected`; ``learned_union``: how several scans'
-    outcomes go together, ``"independent"`` or ``"comonotone"``), ``"threshold"`` the union of
-    its thresholded predictions."""
+    outcomes go together, ``"independent"`` or ``"comonotone"``; measured: closer to the twin on
+    the faces of given plans, but the plans it chooses are further from it, benchmarks/RESULTS.md)."""
     from vpp.planning.expected import UNIONS, instance
     from vpp.planning.setcover import group_coverage, solve
 
