@@ -8,7 +8,8 @@ import pytest
 import scipy.sparse as sp
 
 from vpp.coverage.train import calibrate_probabilities, calibrated
-from vpp.planning.expected import SCENARIOS, instance, scenario_hits, to_units, union_share
+from vpp.planning.expected import (SCENARIOS, face_sample, instance, sampled_mask, scenario_hits, to_units,
+                                   union_share)
 from vpp.planning.robust import stack
 from vpp.planning.setcover import group_coverage, solve
 
@@ -70,7 +71,8 @@ def test_the_instance_counts_each_face_as_the_report_does():
     areas = rng.uniform(0.5, 2.0, 40)
     groups = [(np.arange(0, 25), 0.5), (np.arange(20, 40), 0.3)]      # overlapping faces count each
     tri = np.arange(100, 140)                                            # columns are these triangles
-    A, areas_s, groups_s = instance(sp.csr_matrix(to_units(probs)), areas, groups, seed=4, triangles=tri)
+    A, areas_s, groups_s = instance(sp.csr_matrix(to_units(probs)), areas, groups, seed=4, triangles=tri,
+                                    per_face=None)
     assert A.shape == (6, 40 * SCENARIOS) and len(groups_s) == 2
     for chosen in ([], [0], [2, 5], [0, 1, 3], list(range(6))):
         got = group_coverage(A, areas_s, groups_s, chosen)
@@ -143,3 +145,30 @@ def test_calibration_recovers_the_covered_frequency_of_a_known_map():
     assert np.array_equal(calibrated(x, None), x)
     # a broken fit (the identity) would be far off in the middle
     assert abs(calibrated(np.array([0.5]), cal)[0] - 0.5) > 0.2
+
+
+def test_each_face_stands_on_a_sample_of_its_triangles():
+    """A face of 1 000 triangles is represented by 400 of them, the same ones for the set cover
+    and for the report (sampled_mask), and its coverage estimated on them is within 0.05 of the
+    whole face's (shares spread uniformly over [0, 1]: the estimator's error ~0.3/√400)."""
+    rng = np.random.default_rng(2)
+    n = 1000
+    tri = np.arange(5000, 5000 + n)
+    pos = face_sample(tri, seed=1, per_face=400)
+    assert len(pos) == 400 and np.all(np.diff(pos) > 0)
+    assert np.array_equal(pos, face_sample(tri, seed=1, per_face=400))
+    assert not np.array_equal(pos, face_sample(tri, seed=2, per_face=400))
+    assert len(face_sample(tri[:300], seed=1, per_face=400)) == 300          # small faces whole
+    faces = np.zeros(6000, np.int64)
+    faces[tri] = 7
+    mask = np.zeros(6000, bool)
+    mask[tri] = True
+    assert np.array_equal(np.flatnonzero(sampled_mask(faces, mask, seed=1, per_face=400)), tri[pos])
+    probs = rng.random((3, n))
+    areas = rng.uniform(0.5, 1.5, n)
+    A, a, g = instance(sp.csr_matrix(to_units(probs)), areas, [(np.arange(n), 0.5)], seed=1, triangles=tri,
+                       per_face=400)
+    assert A.shape[1] == 400 * SCENARIOS
+    whole = _expected_by_hand(probs, areas, np.arange(n), [0, 1, 2], seed=1, triangles=tri)
+    part = group_coverage(A, a, g, [0, 1, 2])[0]
+    assert part == pytest.approx(whole, abs=0.05) and part != whole

@@ -362,7 +362,7 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     1 − Π(1 − p) of independent scans, and the spec's status follows it; the thresholded union
     is reported under the default ``learned_objective="threshold"``."""
     from vpp.coverage.predict import load_predictor
-    from vpp.planning.expected import union_share
+    from vpp.planning.expected import sampled_mask, union_share
     from vpp.simulation.config import ScanConfig
 
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
@@ -380,9 +380,10 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     top = box.face_ids == 1
     # the 8 scenarios' sampling error, a few % of the face on a mesh of large triangles
     assert (box.areas * best)[top].sum() == pytest.approx((box.areas * exact)[top].sum(), abs=0.03 * box.areas[top].sum())
+    sample = sampled_mask(box.face_ids, np.isin(box.face_ids, [1, 3]), seed=0)
     for s in p.specs:
         f = s["faces"][0]
-        m = box.face_ids == f
+        m = (box.face_ids == f) & sample          # the triangles that stand for the face
         want = float((box.areas[m] * best[m]).sum() / box.areas[m].sum())
         assert s["predicted"]["learned"][str(f)] == pytest.approx(want, abs=1e-12)
         assert (s["status"] == "ok") == (want + 1e-9 >= s["required_coverage"])

@@ -34,6 +34,13 @@ coverage is exact to 1/S per triangle, averaging out over a face), independently
 scans' draws. Under ``"comonotone"`` k and v depend on i alone, and the union in scenario s is
 u_is < max_j p_ij. The draws are a function of (seed, candidate, triangle, scenario) only, so the
 plan's report recomputes exactly what the set cover counted (:func:`union_share`).
+
+**A sample of each face.** S blocks of every ROI triangle are large (the stair at 1 mm: 200 000
+columns, 18 M non-zeros, minutes of greedy and local search), and a face's expected coverage needs
+far fewer: each face is represented by at most :data:`PER_FACE` of its triangles, those of lowest
+hash of (seed, triangle) (:func:`face_sample`), its coverage their covered area over their area
+(a ratio estimator: ±0.015 for a face whose triangles' shares spread by 0.3). The report computes
+each face's figure on the same sample.
 """
 
 from __future__ import annotations
@@ -43,6 +50,8 @@ import scipy.sparse as sp
 
 #: Scenarios of the expected-coverage set cover (see the module docstring).
 SCENARIOS = 8
+#: Triangles of a face that stand for it in the set cover (see the module docstring).
+PER_FACE = 400
 #: Probabilities are stored in the coverage matrix as uint8 in units of 1/RESOLUTION.
 RESOLUTION = 250
 UNIONS = ("independent", "comonotone")
@@ -88,15 +97,52 @@ def scenario_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, seed: 
     return (((s + k[None, :]) % scenarios) + v[None, :]) / scenarios < p[None, :]
 
 
+def face_sample(triangles: np.ndarray, seed: int = 0, per_face: int = PER_FACE) -> np.ndarray:
+    """The positions in ``triangles`` (one face's triangle ids) of the at most ``per_face`` that
+    stand for the face: those of lowest hash of (seed, triangle), in ascending order."""
+    triangles = np.asarray(triangles, np.int64)
+    if len(triangles) <= per_face:
+        return np.arange(len(triangles))
+    with np.errstate(over="ignore"):
+        h = _mix(triangles.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+                 + _mix(np.uint64(int(seed) & 0xFFFFFFFF) + np.uint64(0x632BE59BD9B4E019)))
+    return np.sort(np.argsort(h, kind="stable")[:per_face])
+
+
+def sampled_mask(part_faces: np.ndarray, candidates_mask: np.ndarray, seed: int = 0,
+                 per_face: int = PER_FACE) -> np.ndarray:
+    """(T,) bool: the triangles that stand for each face (:func:`face_sample`) among those of
+    ``candidates_mask`` (the ROI), given every triangle's face id."""
+    out = np.zeros(len(part_faces), bool)
+    tri = np.flatnonzero(candidates_mask)
+    for f in np.unique(part_faces[tri]):
+        t = tri[part_faces[tri] == f]
+        out[t[face_sample(t, seed, per_face)]] = True
+    return out
+
+
 def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
-             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None):
+             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE):
     """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
     probabilities (:func:`to_units`; rows are candidate indices, column c is triangle
     ``triangles[c]``, default c, as the draws are hashed from them):
     S scenario blocks of boolean columns, areas tiled and divided by S, each group's triangles in
     every block. Its union coverage of a group is the face's expected coverage averaged over the
-    scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it."""
+    scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it. ``per_face``: each
+    group (one face) stands on at most that many of its columns (:func:`face_sample` of their
+    triangles; None: all), the others dropped from the instance."""
     P = sp.csr_matrix(P)
+    tri_all = np.arange(P.shape[1]) if triangles is None else np.asarray(triangles, np.int64)
+    if per_face is not None:
+        keep = np.zeros(P.shape[1], bool)
+        for idx, _ in groups:
+            idx = np.asarray(idx, np.int64)
+            keep[idx[face_sample(tri_all[idx], seed, per_face)]] = True
+        cols = np.flatnonzero(keep)
+        at = np.full(P.shape[1], -1, np.int64)
+        at[cols] = np.arange(len(cols))
+        groups = [(at[np.asarray(idx, np.int64)][keep[np.asarray(idx, np.int64)]], r) for idx, r in groups]
+        P, areas, triangles = P[:, cols], np.asarray(areas, float)[cols], tri_all[cols]
     n = P.shape[1]
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
     tri = P.indices if triangles is None else np.asarray(triangles, np.int64)[P.indices]

@@ -144,13 +144,16 @@ def roi_matrix(covered: dict[int, np.ndarray], n_candidates: int, roi_mask: np.n
     return sparse.csr_matrix((v, (r, c)), shape=(n_candidates, len(roi_idx)))
 
 
-def face_coverage(part: Part, covered: np.ndarray, faces) -> dict[int, float]:
+def face_coverage(part: Part, covered: np.ndarray, faces, within: np.ndarray | None = None) -> dict[int, float]:
     """Face id → covered fraction of its area, for a (T,) bool ``covered`` (or a (T,) float
-    covered share in [0, 1]: the expected fraction)."""
+    covered share in [0, 1]: the expected fraction); ``within``: of its triangles in this (T,)
+    bool mask only (the sample that stands for it, :mod:`vpp.planning.expected`)."""
     out = {}
     w = np.asarray(covered, float)
     for f in faces:
         m = part.face_ids == f
+        if within is not None and (m & within).any():
+            m = m & within
         out[int(f)] = float((part.areas[m] * w[m]).sum() / max(part.areas[m].sum(), 1e-300))
     return out
 

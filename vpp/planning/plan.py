@@ -168,14 +168,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     calibrated probabilities (:mod:`vpp.planning.expected`; ``learned_union``: how several scans'
     outcomes go together, ``"independent"`` or ``"comonotone"``; measured: closer to the twin on
     the faces of given plans, but the plans it chooses are further from it, benchmarks/RESULTS.md)."""
-    from vpp.planning.expected import UNIONS, instance
+    from vpp.planning.expected import UNIONS, instance, sampled_mask
     from vpp.planning.setcover import group_coverage, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
         raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
     if learned_union not in UNIONS:
         raise ValueError(f"learned_union must be one of {UNIONS}, got {learned_union!r}")
-    # expected coverage's draws (module expected): the same for the set cover and the report
+    # expected coverage's draws and each face's sample (module expected): the same for the set
+    # cover and the report
     expected = ({"seed": seed, "union": learned_union}
                 if coverage == "learned" and learned_objective == "expected" else None)
 
@@ -185,6 +186,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
+    sample = sampled_mask(part.face_ids, roi_mask, seed) if expected else None
     cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
     cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
@@ -297,7 +299,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
-        met = lambda cov: {f for f, r in req.items() if face_coverage(part, cov, [f])[f] + 1e-9 >= r}  # noqa: E731
+        met = lambda cov: {f for f, r in req.items()  # noqa: E731
+                           if face_coverage(part, cov, [f], within=sample)[f] + 1e-9 >= r}
         if met(before) <= met(after):
             poses = refined
         else:
@@ -315,7 +318,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     specs = []
     for s in roi.specs:
         faces = tuple(s.faces) + tuple(s.datums)
-        pred = {m: ({str(f): v for f, v in face_coverage(part, covered[m], faces).items()} if m in covered else None)
+        pred = {m: ({str(f): v for f, v in face_coverage(part, covered[m], faces,
+                                                          within=sample if m == "learned" else None).items()}
+                    if m in covered else None)
                 for m in ("learned", "fov", "simulated")}
         have = pred[coverage] if pred.get(coverage) else pred["simulated"]
         short = [f for f in faces if have[str(f)] + 1e-9 < s.required_coverage]
