@@ -6,7 +6,9 @@ voxelised at ``voxel_size`` with their 54 features averaged and their labels vot
 the training scans and saved in the model. Training: Adam (paper: 1e-4), batch 8, cross-entropy,
 early stopping on the validation Fβ (β = 1/√2, pooled over the validation triangles), seeded,
 checkpoint of the best epoch. The loss is weighted by inverse class frequency (``balanced``). Metrics are computed per triangle (voxel predictions mapped back)
-and averaged per configuration, as in the paper's Tables 3 and 4.
+and averaged per configuration, as in the paper's Tables 3 and 4. The checkpoint also carries the
+map from the network's covered probability to the covered share on the validation scans
+(:func:`calibrate_probabilities`), which the planner's expected coverage uses.
 """
 
 from __future__ import annotations
@@ -167,7 +169,8 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
           batch: int = 8, patience: int = 5, seed: int = 0, val_fraction: float = 0.2, threads: int | None = None,
           balanced: bool = True, calibrate: bool = False, centre_points: bool = False,
           progress: Callable[[str], None] | None = None) -> dict:
-    """Train a model; write the best checkpoint to ``out_path``; returns the history.
+    """Train a model; write the best checkpoint to ``out_path`` with its probability calibration
+    on the validation scans (and, with ``calibrate``, its decision threshold); returns the history.
     ``centre_points``: barycentres relative to each scan's mean position
     (:class:`vpp.coverage.voxels.Normalizer`), not in the part's own frame."""
     import torch
