@@ -138,8 +138,11 @@ def test_calibration_recovers_the_covered_frequency_of_a_known_map():
         probs.append(p)
         samples.append(SimpleNamespace(labels=rng.random(50_000) < p ** 2))
     cal = calibrate_probabilities(probs, samples)
-    assert cal["triangles"] == 200_000 and cal["scans"] == 4
+    assert cal["triangles"] == 200_000 and cal["scans"] == 4 and sum(cal["n"]) == 200_000
     assert np.all(np.diff(cal["q"]) >= 0)
+    # isotonic regression keeps the weighted mean: the map's mean over the triangles is their covered share
+    covered = np.mean(np.concatenate([s.labels for s in samples]))
+    assert np.dot(cal["n"], cal["q"]) / 200_000 == pytest.approx(covered, abs=1e-9)
     x = np.linspace(0.05, 0.95, 19)
     assert calibrated(x, cal) == pytest.approx(x ** 2, abs=0.02)
     assert np.array_equal(calibrated(x, None), x)

@@ -64,8 +64,16 @@ def test_train_evaluate_predict(tiny, tmp_path):
     prob = np.load(pred / "probability.npy")
     from vpp.coverage.net import load_checkpoint
 
-    t = load_checkpoint(model).meta["threshold"]
+    meta = load_checkpoint(model).meta
+    t = meta["threshold"]
     assert 0.0 < t < 1.0 and not (cov & ~vis).any() and ((prob >= t) == cov).all()
+    # the probability calibration on the validation scans, non-decreasing, in [0, 1]
+    cal = meta["calibration"]
+    assert cal["scans"] >= 1 and cal["triangles"] > 0 and len(cal["p"]) == len(cal["q"]) >= 1
+    assert np.all(np.diff(cal["q"]) >= -1e-12) and 0.0 <= min(cal["q"]) <= max(cal["q"]) <= 1.0
+    # |Δcov|: the covered-share error per configuration, FOV-only's is 1 − the covered share
+    assert 0.0 <= r["3DSCP-Net"]["expected_coverage_error"] <= 1.0
+    assert r["fov"]["coverage_error"] == pytest.approx(1.0 - r["fov"]["precision"], abs=1e-9)
 
 
 def test_unet_baseline_trains_through_the_same_loop(tiny, tmp_path):

@@ -135,21 +135,22 @@ def calibrate_probabilities(probabilities: list[np.ndarray], samples, bins: int 
     common. The map is fitted as isotonic regression (``scipy.optimize.isotonic_regression``,
     non-decreasing) of the labels' mean on the probability's mean in ``bins`` equal bins, weighted
     by the triangles in each bin. Returns the knots ``{"p": [...], "q": [...]}`` (interpolated
-    linearly by :func:`calibrated`, constant beyond the end knots) and the triangles and scans it
-    was fitted on."""
+    linearly by :func:`calibrated`, constant beyond the end knots), the triangles in each knot's bin
+    (``"n"``), and the triangles and scans it was fitted on."""
     from scipy.optimize import isotonic_regression
 
     p = np.concatenate(probabilities) if probabilities else np.zeros(0)
     y = np.concatenate([s.labels for s in samples]).astype(float) if samples else np.zeros(0)
     if p.size == 0:
-        return {"p": [], "q": [], "triangles": 0, "scans": 0}
+        return {"p": [], "q": [], "n": [], "triangles": 0, "scans": 0}
     b = np.minimum((p * bins).astype(np.int64), bins - 1)
     n = np.bincount(b, minlength=bins).astype(float)
     keep = n > 0
     mp = np.bincount(b, p, bins)[keep] / n[keep]
     my = np.bincount(b, y, bins)[keep] / n[keep]
     q = isotonic_regression(my, weights=n[keep], increasing=True).x
-    return {"p": mp.tolist(), "q": np.asarray(q).tolist(), "triangles": int(p.size), "scans": len(samples)}
+    return {"p": mp.tolist(), "q": np.asarray(q).tolist(), "n": n[keep].astype(int).tolist(), "triangles": int(p.size),
+            "scans": len(samples)}
 
 
 def calibrated(probability: np.ndarray, calibration: dict | None) -> np.ndarray:
