@@ -56,8 +56,6 @@ PER_FACE = 400
 RESOLUTION = 250
 UNIONS = ("independent", "comonotone")
 
-_MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
-
 
 def to_units(probability: np.ndarray) -> np.ndarray:
     """(T,) uint8: probabilities in [0, 1] in units of 1/:data:`RESOLUTION` (rounded)."""
@@ -133,20 +131,19 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
     triangles; None: all), the others dropped from the instance."""
     P = sp.csr_matrix(P)
     tri_all = np.arange(P.shape[1]) if triangles is None else np.asarray(triangles, np.int64)
+    groups = [(np.asarray(idx, np.int64), r) for idx, r in groups]
     if per_face is not None:
         keep = np.zeros(P.shape[1], bool)
         for idx, _ in groups:
-            idx = np.asarray(idx, np.int64)
             keep[idx[face_sample(tri_all[idx], seed, per_face)]] = True
         cols = np.flatnonzero(keep)
         at = np.full(P.shape[1], -1, np.int64)
         at[cols] = np.arange(len(cols))
-        groups = [(at[np.asarray(idx, np.int64)][keep[np.asarray(idx, np.int64)]], r) for idx, r in groups]
-        P, areas, triangles = P[:, cols], np.asarray(areas, float)[cols], tri_all[cols]
+        groups = [(at[idx][keep[idx]], r) for idx, r in groups]
+        P, areas, tri_all = P[:, cols], np.asarray(areas, float)[cols], tri_all[cols]
     n = P.shape[1]
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    tri = P.indices if triangles is None else np.asarray(triangles, np.int64)[P.indices]
-    hits = scenario_hits(P.data, rows, tri, seed, union, scenarios)
+    hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios)
     blocks = []
     for s in range(scenarios):
         B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
@@ -154,7 +151,7 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
         blocks.append(B)
     A = sp.hstack(blocks, format="csr") if blocks else sp.csr_matrix((P.shape[0], 0), dtype=bool)
     areas_s = np.tile(np.asarray(areas, float) / scenarios, scenarios)
-    groups_s = [(np.concatenate([np.asarray(idx, np.int64) + s * n for s in range(scenarios)]), r) for idx, r in groups]
+    groups_s = [(np.concatenate([idx + s * n for s in range(scenarios)]), r) for idx, r in groups]
     return A, areas_s, groups_s
 
 
