@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from vpp.coverage.train import calibrate_probabilities, calibrated
-from vpp.planning.expected import (SCENARIOS, face_sample, instance, sampled_mask, scenario_hits, to_units,
-                                   union_share)
+from vpp.coverage.train import calibrate_probabilities, calibrated, fit_setup_spread
+from vpp.planning.expected import (SCENARIOS, face_sample, instance, sampled_mask, scenario_hits, setup_quantile,
+                                   to_units, union_share)
 from vpp.planning.robust import stack
 from vpp.planning.setcover import group_coverage, solve
 
@@ -175,3 +175,73 @@ def test_each_face_stands_on_a_sample_of_its_triangles():
     whole = _expected_by_hand(probs, areas, np.arange(n), [0, 1, 2], seed=1, triangles=tri)
     part = group_coverage(A, a, g, [0, 1, 2])[0]
     assert part == pytest.approx(whole, abs=0.05) and part != whole
+
+
+def _copula_faces(rho, faces=400, n=200, seed=0):
+    """Faces of a scan with its own setup, drawn from the Gaussian copula of the planner's setup
+    spread: triangle i covered when Φ(ρ·z + √(1 − ρ²)·ε_i) < p_i, one z per face."""
+    from scipy.special import ndtr
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(faces):
+        p = rng.uniform(0.05, 0.95, n)
+        y = ndtr(rho * rng.standard_normal() + np.sqrt(1 - rho * rho) * rng.standard_normal(n)) < p
+        out.append((p, y.astype(float), rng.uniform(0.5, 1.5, n)))
+    return out
+
+
+def test_a_setup_quantile_keeps_the_mean_and_is_the_copulas_conditional_probability():
+    """Over z ~ N(0, 1) the conditional probability Φ((Φ⁻¹p − ρz)/√(1 − ρ²)) averages back to p
+    (Gauss–Hermite, 60 nodes); at z = Φ⁻¹(c) it is what a brute-force draw of the copula at that
+    z covers; it falls with the confidence, and ρ = 0, p = 0 and p = 1 are left as they are."""
+    from scipy.special import ndtr, ndtri
+
+    p = np.array([0.0, 0.02, 0.2, 0.5, 0.8, 0.99, 1.0])
+    x, w = np.polynomial.hermite_e.hermegauss(60)
+    rho = 0.6
+    mean = sum(wi * ndtr((ndtri(p) - rho * xi) / np.sqrt(1 - rho ** 2)) for xi, wi in zip(x, w)) / w.sum()
+    np.testing.assert_allclose(mean, p, atol=1e-9)
+    q90 = setup_quantile(p, rho, 0.9)
+    rng = np.random.default_rng(1)
+    e = rng.standard_normal((200_000, 1))
+    brute = (ndtr(rho * ndtri(0.9) + np.sqrt(1 - rho ** 2) * e) < p[None, :]).mean(axis=0)
+    np.testing.assert_allclose(q90, brute, atol=0.004)
+    assert np.all(setup_quantile(p, rho, 0.95)[1:-1] < q90[1:-1]) and np.all(q90[1:-1] < p[1:-1])
+    assert setup_quantile(p, rho, 0.9)[[0, -1]].tolist() == [0.0, 1.0]
+    np.testing.assert_array_equal(setup_quantile(p, 0.0, 0.9), p)
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.6])
+def test_the_setup_spread_fit_recovers_the_copulas_rho(rho):
+    """Faces drawn from the copula with a known ρ: the fit finds it (within 0.05; with ρ = 0 the
+    200 triangles' own sampling noise reads as a little spread, under 0.2), and at the fitted ρ
+    the faces fall below each quantile's share as often as its level says."""
+    fit = fit_setup_spread(_copula_faces(rho))
+    if rho:
+        assert fit["rho"] == pytest.approx(rho, abs=0.05)
+    else:
+        assert fit["rho"] < 0.2
+    np.testing.assert_allclose(fit["below"], 1 - np.array(fit["levels"]), atol=0.04)
+    # without the spread every quantile is the mean: about half the faces fall below each
+    assert fit["below_without_spread"][-1] > 0.3
+
+
+def test_a_setup_quantile_instance_counts_what_the_report_counts():
+    """With a spread the instance's coverage of each face is union_share at the same quantile,
+    below the expected coverage without it."""
+    rng = np.random.default_rng(4)
+    T, C = 60, 5
+    P = sp.csr_matrix(rng.integers(0, 251, (C, T)) * (rng.random((C, T)) < 0.6)).astype(np.uint8)
+    areas = rng.uniform(0.5, 1.5, T)
+    groups = [(np.arange(0, 30), 0.5), (np.arange(30, 60), 0.2)]
+    sel = [0, 2, 3]
+    for spread in (None, (0.5, 0.9)):
+        A, a, g = instance(P, areas, groups, seed=2, spread=spread, per_face=None)
+        cov = group_coverage(A, a, g, sel)
+        share = union_share([P[j].toarray()[0] / 250 for j in sel], sel, seed=2, spread=spread)
+        want = [float((areas[idx] * share[idx]).sum() / areas[idx].sum()) for idx, _ in groups]
+        np.testing.assert_allclose(cov, want, atol=1e-12)
+        if spread is None:
+            plain = cov
+    assert np.all(cov < plain)

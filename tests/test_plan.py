@@ -393,3 +393,39 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     with pytest.raises(ValueError, match="learned_objective"):
         plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
              learned_objective="mean")
+
+
+def test_learned_quantile_plan_counts_each_face_at_a_pessimistic_setup(box, monkeypatch):
+    """learned_objective="quantile": the reported learned coverage is union_share of the poses'
+    probabilities taken at the confidence quantile of the setup (ρ from the model's checkpoint),
+    which is below their expected share; each spec's status follows it; a model without a setup
+    spread is refused with a message naming the fix."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.predict import load_predictor
+    from vpp.planning.expected import union_share
+    from vpp.simulation.config import ScanConfig
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.5}}))
+    opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
+    p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+             learned_objective="quantile", learned_confidence=0.9)
+    assert p.solver["learned_confidence"] == 0.9 and p.solver["setup_spread_rho"] == 0.5 and p.poses
+    probs = [pred.expected(box, Scanner.preset(), ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us),
+                           [q.exposure_us])[0] for q in p.poses]
+    cands = [q.candidate for q in p.poses]
+    low = union_share(probs, cands, seed=0, spread=(0.5, 0.9))
+    assert np.array_equal(p.covered["learned"], low)
+    mean = union_share(probs, cands, seed=0)
+    top = box.face_ids == 1
+    assert (box.areas * low)[top].sum() < (box.areas * mean)[top].sum()
+    for s in p.specs:
+        f = str(s["faces"][0])
+        assert (s["status"] == "ok") == (s["predicted"]["learned"][f] + 1e-9 >= s["required_coverage"])
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={}))
+    with pytest.raises(ValueError, match="vpp calibrate"):
+        plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+             learned_objective="quantile")

@@ -230,7 +230,7 @@ def cmd_plan(args) -> int:
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                    predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
                    leave_one_out=not args.no_leave_one_out, learned_objective=args.learned_objective,
-                   learned_union=args.learned_union)
+                   learned_union=args.learned_union, learned_confidence=args.learned_confidence)
     if args.setups > 1 or args.part_up == "auto":
         from vpp.planning.setups import plan_setups
 
@@ -346,6 +346,29 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from vpp.coverage.predict import shipped_model_path
+    from vpp.coverage.train import calibrate_checkpoint
+
+    say = _progress(args.quiet)
+    model = args.model or shipped_model_path()
+    if model is None:
+        raise VppErrorArg("no model shipped in this installation: give one with --model")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        got = calibrate_checkpoint(model, _scan_files(args.datasets), out, keep_map=args.keep_map, progress=say)
+    except ValueError as e:
+        raise VppErrorArg(f"{model}: {e}") from None
+    sp = got["setup_spread"]
+    print(f"setup spread ρ = {sp['rho']:.2f} ({sp['faces']} faces of {sp['scans']} scans)")
+    print("quantile of the setup | faces below its share: target | with the spread | without")
+    for lv, b, b0 in zip(sp["levels"], sp["below"], sp["below_without_spread"]):
+        print(f"{lv:21.2f} | {1 - lv:29.2f} | {b:15.3f} | {b0:.3f}")
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_evaluate(args) -> int:
     from vpp.coverage.train import evaluate, format_table, save_report
 
@@ -436,10 +459,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coverage", choices=("fov", "simulated", "learned"), default="simulated",
                    help="coverage model the planner optimises (default: simulated)")
     p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
-    p.add_argument("--learned-objective", choices=("threshold", "expected"), default="threshold",
+    p.add_argument("--learned-objective", choices=("threshold", "expected", "quantile"), default="threshold",
                    help="with --coverage learned: count the union of the model's thresholded predictions "
-                        "(default), or each face's expected coverage from its calibrated probabilities "
-                        "(slower set cover)")
+                        "(default), each face's expected coverage from its calibrated probabilities "
+                        "(slower set cover), or that coverage at the --learned-confidence quantile of "
+                        "each face's setup (the model's fitted setup spread)")
+    p.add_argument("--learned-confidence", type=float, default=0.9, metavar="C",
+                   help="with --learned-objective quantile: plan each face for this share of its "
+                        "possible setups (default 0.9)")
     p.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
                    help="expected coverage of several scans: their outcomes independent (default), or "
                         "going together (each triangle's highest probability: more cautious)")
@@ -538,6 +565,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("calibrate", help="fit a model's probability map and setup spread on scans it was not "
+                                         "trained on (for the planner's expected and quantile objectives)")
+    p.add_argument("datasets", nargs="+", help="dataset folders or scan files, each scan its own setup")
+    p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
+    p.add_argument("--out", required=True, help="calibrated checkpoint to write")
+    p.add_argument("--keep-map", action="store_true",
+                   help="keep the checkpoint's probability map, fit the setup spread only")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("evaluate", help="Table 3/4-style report of a model and the baselines")
     p.add_argument("datasets", nargs="+", help="test dataset folders or scan files")

@@ -8,7 +8,8 @@ early stopping on the validation Fβ (β = 1/√2, pooled over the validation tr
 checkpoint of the best epoch. The loss is weighted by inverse class frequency (``balanced``). Metrics are computed per triangle (voxel predictions mapped back)
 and averaged per configuration, as in the paper's Tables 3 and 4. The checkpoint also carries the
 map from the network's covered probability to the covered share on the validation scans
-(:func:`calibrate_probabilities`), which the planner's expected coverage uses.
+(:func:`calibrate_probabilities`), which the planner's expected coverage uses, and the spread of
+a face's coverage over setups (:func:`fit_setup_spread`), which its quantile objective uses.
 """
 
 from __future__ import annotations
@@ -160,6 +161,112 @@ def calibrated(probability: np.ndarray, calibration: dict | None) -> np.ndarray:
     return np.interp(probability, calibration["p"], calibration["q"])
 
 
+#: Quantiles of a face's setup at which :func:`fit_setup_spread` compares the covered shares.
+SPREAD_LEVELS = (0.5, 0.75, 0.9, 0.95)
+#: A face of a scan enters the fit when the scan sees at least this many of its triangles ...
+SPREAD_MIN_TRIANGLES = 30
+#: ... and stands on at most this many of them (a fixed random subset, for speed).
+SPREAD_MAX_TRIANGLES = 400
+
+
+def face_pairs(probabilities: list[np.ndarray], samples, calibration: dict | None = None,
+               min_triangles: int = SPREAD_MIN_TRIANGLES, max_triangles: int = SPREAD_MAX_TRIANGLES,
+               seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(calibrated probabilities, labels, areas) of each face of each scan in ``samples`` that
+    the scan sees at least ``min_triangles`` triangles of, at most ``max_triangles`` of them;
+    the faces and areas come from the ``mesh.ply`` beside each scan file (:mod:`vpp.coverage.dataset`)."""
+    from vpp.coverage.dataset import load_scan
+    from vpp.simulation.part import load_part
+
+    meshes: dict[Path, tuple[np.ndarray, np.ndarray]] = {}
+    rng = np.random.default_rng(seed)
+    out = []
+    for p, s in zip(probabilities, samples):
+        folder = Path(s.name).parent
+        if folder not in meshes:
+            mesh = load_part(folder / "mesh.ply", edge_length=None)
+            meshes[folder] = (np.asarray(mesh.face_ids), np.asarray(mesh.areas))
+        faces, areas = meshes[folder]
+        tri = load_scan(s.name)["triangles"].astype(np.int64)
+        q = calibrated(p, calibration)
+        f = faces[tri]
+        for face in np.unique(f):
+            idx = np.flatnonzero(f == face)
+            if len(idx) < min_triangles:
+                continue
+            if len(idx) > max_triangles:
+                idx = np.sort(rng.choice(idx, max_triangles, replace=False))
+            out.append((q[idx], s.labels[idx].astype(float), areas[tri[idx]]))
+    return out
+
+
+def _quantile_shares(pairs, rho: float, levels) -> np.ndarray:
+    """(len(levels), len(pairs)): each face's covered share at each quantile of its setup
+    (:func:`vpp.planning.expected.setup_quantile`, area-weighted over its triangles)."""
+    from vpp.planning.expected import setup_quantile
+
+    return np.array([[float(np.dot(setup_quantile(q, rho, lv), a) / a.sum()) for q, _, a in pairs]
+                     for lv in levels])
+
+
+def fit_setup_spread(pairs, levels=SPREAD_LEVELS, step: float = 0.01, rho_max: float = 0.95) -> dict:
+    """ρ of the planner's setup spread (:mod:`vpp.planning.expected`) from ``pairs`` of
+    :func:`face_pairs`, each face of a scan with its own setup: the ρ for which the observed
+    covered shares fall below the model's share at quantile L of the setup in a fraction 1 − L of
+    the faces, least squares over ``levels`` (a 0.05 grid, then ``step`` around its best).
+    The median (L = 0.5) does not depend on ρ (it is the calibration's own check).
+    Returns ρ and, at ρ and at ρ = 0 (no spread), the fraction of faces below each level's
+    share (``"below"``, ``"below_without_spread"``; the target is 1 − L)."""
+    levels = tuple(float(lv) for lv in levels)
+    if not pairs:
+        raise ValueError("no face of any scan has enough visible triangles to fit the setup's spread")
+    obs = np.array([float(np.dot(y, a) / a.sum()) for _, y, a in pairs])
+    target = 1.0 - np.array(levels)
+
+    def below(rho):
+        return (obs[None, :] < _quantile_shares(pairs, rho, levels) - 1e-12).mean(axis=1)
+
+    def loss(rho):
+        return float(np.sum((below(rho) - target) ** 2))
+
+    coarse = np.round(np.arange(0.0, rho_max + 1e-9, 0.05), 4)
+    best = min(coarse, key=loss)
+    fine = np.round(np.arange(max(0.0, best - 0.05), min(rho_max, best + 0.05) + 1e-9, step), 4)
+    rho = float(min(fine, key=lambda r: (loss(r), r)))
+    return {"rho": rho, "levels": list(levels), "below": below(rho).tolist(),
+            "below_without_spread": below(0.0).tolist(), "faces": len(pairs), "loss": loss(rho)}
+
+
+def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = False,
+                         progress: Callable[[str], None] | None = None) -> dict:
+    """Fit a checkpoint's probability map (:func:`calibrate_probabilities`; kept with
+    ``keep_map``) and its setup spread (:func:`fit_setup_spread`) on ``scan_files`` (scans that
+    each have their own setup, not trained on), and write it to ``out_path``; returns the new
+    ``meta`` entries."""
+    from vpp.coverage.net import load_checkpoint, save_checkpoint
+
+    say = progress or (lambda m_: None)
+    ck = load_checkpoint(model_path)
+    samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28))
+    if not samples:
+        raise ValueError("no scan with a visible triangle to calibrate on")
+    say(f"{len(samples)} scans: the network's probabilities")
+    prob = probability_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5))
+    cal = ck.meta.get("calibration") if keep_map else calibrate_probabilities(prob, samples)
+    if not cal or not cal.get("p"):
+        raise ValueError(f"{model_path}: no probability map to keep (calibrate without keep_map)")
+    spread = fit_setup_spread(face_pairs(prob, samples, cal))
+    spread["scans"] = len(samples)
+    say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
+    meta = {**ck.meta, "calibration": cal, "setup_spread": spread}
+    import os
+
+    tmp = Path(str(out_path) + ".partial")     # written whole, then renamed: no half checkpoint
+    save_checkpoint(tmp, ck.model, ck.normalizer, dict(ck.model.config), meta)
+    os.replace(tmp, out_path)
+    return {"calibration": cal, "setup_spread": spread}
+
+
 def predict_samples(model, normalizer, samples, group: int = 5, threshold: float = 0.5) -> list[np.ndarray]:
     """Per-triangle covered predictions (bool) of each sample."""
     return [p >= threshold for p in probability_samples(model, normalizer, samples, group)]
@@ -248,6 +355,10 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     ck = load_checkpoint(out_path)
     prob = probability_samples(ck.model, normalizer, va, group)
     meta = {**ck.meta, "calibration": calibrate_probabilities(prob, va)}
+    # and the spread of each face's coverage over setups (the planner's quantile objective)
+    pairs = face_pairs(prob, va, meta["calibration"])
+    if pairs:
+        meta["setup_spread"] = {**fit_setup_spread(pairs), "scans": len(va)}
     threshold = 0.5
     if calibrate:
         threshold, fb = calibrate_threshold(prob, va)

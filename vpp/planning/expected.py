@@ -41,6 +41,21 @@ far fewer: each face is represented by at most :data:`PER_FACE` of its triangles
 hash of (seed, triangle) (:func:`face_sample`), its coverage their covered area over their area
 (a ratio estimator: ±0.015 for a face whose triangles' shares spread by 0.3). The report computes
 each face's figure on the same sample.
+
+**At a confidence: the setup's spread** (``learned_objective="quantile"``). A calibrated probability
+is a mean over setups, and a face's setup (its roughness and albedo, the LED's output) is one draw
+for every scan of an execution: a face acquired less than expected in one view of an execution is
+acquired less in the others too. So faces miss their expected coverage together, and a plan made on
+the mean meets a tight requirement in about half of the executions (measured on the twin,
+benchmarks/RESULTS.md). The spread is modelled as a Gaussian copula: triangle i of face f is covered
+by scan j when Φ(ρ·z_f + √(1 − ρ²)·ε_ij) < p_ij, z_f ~ N(0, 1) one latent per face shared by every
+scan, ε_ij independent. Given z_f a scan covers the triangle with probability
+p' = Φ((Φ⁻¹(p) − ρ·z_f) / √(1 − ρ²)), whose mean over z_f is p again. The planner takes z_f at the
+``confidence`` quantile (:func:`setup_quantile`) and counts expected coverage on p' (the draws above,
+independent given z_f): each face then reaches its requirement in about ``confidence`` of the
+setups. ρ is fitted on scans that each have their own setup (:func:`vpp.coverage.train.fit_setup_spread`):
+the value for which each face's covered share falls below the model's quantiles as often as they
+say.
 """
 
 from __future__ import annotations
@@ -55,6 +70,22 @@ PER_FACE = 400
 #: Probabilities are stored in the coverage matrix as uint8 in units of 1/RESOLUTION.
 RESOLUTION = 250
 UNIONS = ("independent", "comonotone")
+
+
+def setup_quantile(probability: np.ndarray, rho: float, confidence: float) -> np.ndarray:
+    """Covered probabilities at the ``confidence`` quantile of a face's setup (module docstring):
+    Φ((Φ⁻¹(p) − ρ·z) / √(1 − ρ²)), z = Φ⁻¹(confidence); unchanged for ρ = 0, 0 and 1 kept."""
+    from scipy.special import ndtr, ndtri
+
+    p = np.clip(np.asarray(probability, float), 0.0, 1.0)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if not 0.0 <= rho < 1.0:
+        raise ValueError(f"rho must be in [0, 1), got {rho}")
+    if rho == 0.0:
+        return p
+    with np.errstate(divide="ignore"):
+        return ndtr((ndtri(p) - rho * ndtri(confidence)) / np.sqrt(1.0 - rho * rho))
 
 
 def to_units(probability: np.ndarray) -> np.ndarray:
@@ -86,11 +117,14 @@ def _draws(seed: int, cand: np.ndarray, tri: np.ndarray, union: str, scenarios: 
 
 
 def scenario_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, seed: int = 0,
-                  union: str = "independent", scenarios: int = SCENARIOS) -> np.ndarray:
+                  union: str = "independent", scenarios: int = SCENARIOS, spread=None) -> np.ndarray:
     """(S, n) bool: whether scan ``cand[n]`` covers triangle ``tri[n]`` in each scenario, for
-    probabilities ``p_units`` (uint8, :func:`to_units`)."""
+    probabilities ``p_units`` (uint8, :func:`to_units`); ``spread``: ``(rho, confidence)``, the
+    probabilities at that quantile of the setup first (:func:`setup_quantile`)."""
     k, v = _draws(seed, cand, tri, union, scenarios)
     p = np.asarray(p_units, float) / RESOLUTION
+    if spread is not None:
+        p = setup_quantile(p, *spread)
     s = np.arange(scenarios)[:, None]
     return (((s + k[None, :]) % scenarios) + v[None, :]) / scenarios < p[None, :]
 
@@ -120,7 +154,8 @@ def sampled_mask(part_faces: np.ndarray, candidates_mask: np.ndarray, seed: int 
 
 
 def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
-             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE):
+             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE,
+             spread=None):
     """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
     probabilities (:func:`to_units`; rows are candidate indices, column c is triangle
     ``triangles[c]``, default c, as the draws are hashed from them):
@@ -128,7 +163,8 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
     every block. Its union coverage of a group is the face's expected coverage averaged over the
     scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it. ``per_face``: each
     group (one face) stands on at most that many of its columns (:func:`face_sample` of their
-    triangles; None: all), the others dropped from the instance."""
+    triangles; None: all), the others dropped from the instance. ``spread``: ``(rho, confidence)``,
+    expected coverage at that quantile of each face's setup (module docstring)."""
     P = sp.csr_matrix(P)
     tri_all = np.arange(P.shape[1]) if triangles is None else np.asarray(triangles, np.int64)
     groups = [(np.asarray(idx, np.int64), r) for idx, r in groups]
@@ -143,7 +179,7 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
         P, areas, tri_all = P[:, cols], np.asarray(areas, float)[cols], tri_all[cols]
     n = P.shape[1]
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios)
+    hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios, spread)
     blocks = []
     for s in range(scenarios):
         B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
@@ -156,7 +192,7 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
 
 
 def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: int = 0, union: str = "independent",
-                scenarios: int = SCENARIOS) -> np.ndarray:
+                scenarios: int = SCENARIOS, spread=None) -> np.ndarray:
     """(T,) float: each triangle's covered share over the scenarios by the union of scans with
     these (T,) probabilities and candidate indices: what :func:`instance` counts for them."""
     n = len(probabilities[0]) if probabilities else 0
@@ -164,5 +200,6 @@ def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: in
     for p, c in zip(probabilities, candidates):
         units = to_units(p)
         tri = np.flatnonzero(units)
-        covered[:, tri] |= scenario_hits(units[tri], np.full(len(tri), int(c)), tri, seed, union, scenarios)
+        covered[:, tri] |= scenario_hits(units[tri], np.full(len(tri), int(c)), tri, seed, union, scenarios,
+                                         spread)
     return covered.mean(axis=0)

@@ -56,7 +56,9 @@ from vpp.simulation.scanner import Scanner
 #: candidate together covers of it (all of it would take every candidate that sees a sliver).
 BEST_EFFORT = 0.9
 #: What ``coverage="learned"`` counts (:func:`plan`'s ``learned_objective``).
-LEARNED_OBJECTIVES = ("threshold", "expected")
+LEARNED_OBJECTIVES = ("threshold", "expected", "quantile")
+#: ``learned_objective="quantile"``: the quantile of each face's setup the plan is made for.
+LEARNED_CONFIDENCE = 0.9
 
 
 @dataclass
@@ -150,7 +152,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          inputs: dict | None = None, redundancy: int = 1, terms=(), robust: int = 0,
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
-         learned_objective: str = "threshold", learned_union: str = "independent") -> Plan:
+         learned_objective: str = "threshold", learned_union: str = "independent",
+         learned_confidence: float = LEARNED_CONFIDENCE) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -167,7 +170,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     predictions, ``"expected"`` each face's expected coverage from the model's
     calibrated probabilities (:mod:`vpp.planning.expected`; ``learned_union``: how several scans'
     outcomes go together, ``"independent"`` or ``"comonotone"``; measured: closer to the twin on
-    the faces of given plans, but the plans it chooses are further from it, benchmarks/RESULTS.md)."""
+    the faces of given plans, but the plans it chooses are further from it, benchmarks/RESULTS.md);
+    ``"quantile"`` the expected coverage at the ``learned_confidence`` quantile of each face's
+    setup, with the spread the model's checkpoint carries (``meta["setup_spread"]``, fitted by
+    ``vpp calibrate``; module :mod:`vpp.planning.expected`)."""
     from vpp.planning.expected import UNIONS, instance, sampled_mask
     from vpp.planning.setcover import group_coverage, solve
 
@@ -178,7 +184,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     # expected coverage's draws and each face's sample (module expected): the same for the set
     # cover and the report
     expected = ({"seed": seed, "union": learned_union}
-                if coverage == "learned" and learned_objective == "expected" else None)
+                if coverage == "learned" and learned_objective in ("expected", "quantile") else None)
+    if expected and learned_objective == "quantile":
+        spread = (getattr(getattr(predictor, "checkpoint", None), "meta", None) or {}).get("setup_spread")
+        if not spread:
+            raise ValueError(f"{getattr(predictor, 'path', 'the coverage model')}: the model carries no setup "
+                             "spread for --learned-objective quantile (fit one with `vpp calibrate`)")
+        if not 0.0 < learned_confidence < 1.0:
+            raise ValueError(f"learned_confidence must be in (0, 1), got {learned_confidence}")
+        expected["spread"] = (float(spread["rho"]), float(learned_confidence))
 
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
@@ -260,6 +274,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             solver["learned_objective"] = learned_objective
             if expected:
                 solver["learned_union"] = learned_union
+            if expected and "spread" in expected:
+                solver["learned_confidence"] = float(learned_confidence)
+                solver["setup_spread_rho"] = expected["spread"][0]
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
@@ -295,7 +312,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
                                predictor=predictor, robot=robot, progress=say, terms=terms,
-                               expected=expected is not None)
+                               expected=expected)
         kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
