@@ -104,10 +104,10 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--quick", action="store_true", help="pocket only, 4 draws")
     ap.add_argument("--model", default=None, help="coverage model checkpoint (default: the shipped one)")
-    ap.add_argument("--learned-objective", choices=("threshold", "expected", "quantile"), default="threshold",
+    ap.add_argument("--learned-objective", choices=("threshold", "expected", "setups"), default="threshold",
                     help="what learned plans count (vpp plan --learned-objective; default threshold)")
-    ap.add_argument("--learned-confidence", type=float, default=0.9,
-                    help="the quantile objective's confidence (vpp plan --learned-confidence; default 0.9)")
+    ap.add_argument("--learned-setups", type=int, default=None,
+                    help="the setups objective's sampled setups (vpp plan --learned-setups; default 10)")
     ap.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
                     help="expected coverage's union (vpp plan --learned-union; default independent)")
     ap.add_argument("--holdout", type=int, default=0, help="MODEL~K plans: M hold-out what-if setups (the "
@@ -163,7 +163,7 @@ def main() -> None:
                          robust_margin=float(margin or 0.0), holdout=args.holdout if robust else 0,
                          leave_one_out=not args.no_loo, workers=args.workers,
                          learned_objective=args.learned_objective, learned_union=args.learned_union,
-                         learned_confidence=args.learned_confidence)
+                         learned_setups=args.learned_setups)
                 seconds = time.perf_counter() - t0
                 # the plan itself, beside the results (to execute again, or to look at)
                 p.save(Path(args.out).with_name(f"{Path(args.out).stem}.{name}.{re.sub(r'[^A-Za-z0-9~:x.-]', '_', variant)}.plan.json"))
@@ -223,7 +223,7 @@ def main() -> None:
                                                        "edge_length": args.edge_length, "cache": args.cache,
                                                        "learned_objective": args.learned_objective,
                                                        "learned_union": args.learned_union,
-                                                       "learned_confidence": args.learned_confidence},
+                                                       "learned_setups": args.learned_setups},
                                           "results": results}, indent=2) + "\n")
 
 

@@ -11,6 +11,9 @@
 #    barycentres relative to each scan's mean (a part's CAD origin is arbitrary); ~15 min.
 # 3. The unseen-pose test set the RESULTS table uses: 4 other poses of the Stair, Cylinder and
 #    Car (48 scans), and `vpp evaluate` of the new model on it.
+# 4. The setup spread of the planner's --learned-objective setups: ρ fitted on the test set, κ on
+#    two datasets whose scans share one setup per part (vpp dataset --one-setup, 96 scans,
+#    ~13 min), with the probability map of step 2 kept (vpp calibrate --keep-map).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-shipped-model}
@@ -29,3 +32,9 @@ $VPP train "${train[@]}" --val "${val[@]}" --out "$WORK/scpnet_cpu.pt" --m 8 --d
 $VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
     --out "$WORK/test" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed 0
 $VPP evaluate "$WORK/test" --model "$WORK/scpnet_cpu.pt" --out "$WORK/evaluate.json"
+for s in 1 2; do
+    $VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+        --out "$WORK/one$s" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed $s --one-setup
+done
+$VPP calibrate "$WORK/test" --model "$WORK/scpnet_cpu.pt" --keep-map --one-setup "$WORK/one1" "$WORK/one2" \
+    --out "$WORK/scpnet_cpu.pt"

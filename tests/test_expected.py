@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from vpp.coverage.train import calibrate_probabilities, calibrated, fit_setup_spread
-from vpp.planning.expected import (SCENARIOS, face_sample, instance, sampled_mask, scenario_hits, setup_quantile,
-                                   to_units, union_share)
+from vpp.coverage.train import calibrate_probabilities, calibrated, fit_setup_sharing, fit_setup_spread
+from vpp.planning.expected import (SCENARIOS, conditional, face_sample, instance, sampled_mask, scenario_hits,
+                                   setup_covered, setup_hits, setup_instance, to_units, union_share)
 from vpp.planning.robust import stack
 from vpp.planning.setcover import group_coverage, solve
 
@@ -191,25 +191,73 @@ def _copula_faces(rho, faces=400, n=200, seed=0):
     return out
 
 
-def test_a_setup_quantile_keeps_the_mean_and_is_the_copulas_conditional_probability():
-    """Over z ~ N(0, 1) the conditional probability Φ((Φ⁻¹p − ρz)/√(1 − ρ²)) averages back to p
-    (Gauss–Hermite, 60 nodes); at z = Φ⁻¹(c) it is what a brute-force draw of the copula at that
-    z covers; it falls with the confidence, and ρ = 0, p = 0 and p = 1 are left as they are."""
-    from scipy.special import ndtr, ndtri
+def test_the_conditional_probability_keeps_the_mean_and_is_the_copulas():
+    """Over w ~ N(0, 1) the conditional probability Φ((Φ⁻¹p − ρw)/√(1 − ρ²)) averages back to p
+    (Gauss–Hermite, 60 nodes); at a given w it is what a brute-force draw of the copula covers;
+    it falls as w grows, and ρ = 0, p = 0 and p = 1 are left as they are."""
+    from scipy.special import ndtr
 
     p = np.array([0.0, 0.02, 0.2, 0.5, 0.8, 0.99, 1.0])
-    x, w = np.polynomial.hermite_e.hermegauss(60)
+    x, wt = np.polynomial.hermite_e.hermegauss(60)
     rho = 0.6
-    mean = sum(wi * ndtr((ndtri(p) - rho * xi) / np.sqrt(1 - rho ** 2)) for xi, wi in zip(x, w)) / w.sum()
+    mean = sum(wi * conditional(p, rho, xi) for xi, wi in zip(x, wt)) / wt.sum()
     np.testing.assert_allclose(mean, p, atol=1e-9)
-    q90 = setup_quantile(p, rho, 0.9)
-    rng = np.random.default_rng(1)
-    e = rng.standard_normal((200_000, 1))
-    brute = (ndtr(rho * ndtri(0.9) + np.sqrt(1 - rho ** 2) * e) < p[None, :]).mean(axis=0)
-    np.testing.assert_allclose(q90, brute, atol=0.004)
-    assert np.all(setup_quantile(p, rho, 0.95)[1:-1] < q90[1:-1]) and np.all(q90[1:-1] < p[1:-1])
-    assert setup_quantile(p, rho, 0.9)[[0, -1]].tolist() == [0.0, 1.0]
-    np.testing.assert_array_equal(setup_quantile(p, 0.0, 0.9), p)
+    at = conditional(p, rho, 1.3)
+    e = np.random.default_rng(1).standard_normal((200_000, 1))
+    brute = (ndtr(rho * 1.3 + np.sqrt(1 - rho ** 2) * e) < p[None, :]).mean(axis=0)
+    np.testing.assert_allclose(at, brute, atol=0.004)
+    assert np.all(conditional(p, rho, 2.0)[1:-1] < at[1:-1]) and np.all(at[1:-1] < p[1:-1])
+    assert at[[0, -1]].tolist() == [0.0, 1.0]
+    np.testing.assert_array_equal(conditional(p, 0.0, 1.3), p)
+
+
+def test_sampled_setups_keep_each_scans_mean_and_share_the_latent_by_kappa():
+    """Over 200 sampled setups one scan covers each face's triangles in their mean probability's
+    share (within 0.02); two scans of a face at one exposure move together across the setups
+    with κ = 1 (face shares correlated > 0.8) and hardly with κ = 0 (< 0.3); at two exposures
+    their latents are independent whatever κ."""
+    rng = np.random.default_rng(2)
+    n = 300
+    p = rng.uniform(0.2, 0.8, n)
+    units = to_units(p)
+    tri = np.arange(n)
+    face = np.repeat([7, 8], n // 2)
+
+    def shares(kappa, levels=(1000, 1000)):
+        h = [setup_hits(units, np.full(n, c), tri, face, np.full(n, lv), seed=5, setups=200, rho=0.9, kappa=kappa)
+             for c, lv in zip((3, 4), levels)]
+        return [x[:, face == 7].mean(axis=1) for x in h]
+
+    a, b = shares(1.0)
+    assert abs(a.mean() - p[face == 7].mean()) < 0.02 and abs(b.mean() - p[face == 7].mean()) < 0.02
+    assert np.corrcoef(a, b)[0, 1] > 0.8
+    assert abs(np.corrcoef(*shares(0.0))[0, 1]) < 0.3
+    assert abs(np.corrcoef(*shares(1.0, (1000, 4000)))[0, 1]) < 0.3
+
+
+def test_a_setups_instance_needs_each_face_in_every_setup_as_the_report_counts():
+    """setup_instance: S blocks with the groups repeated per block; each block's coverage of a
+    group is what setup_covered (the report) gives for that setup, and the exact set cover on it
+    meets every face in every setup (brute force over all candidate subsets finds no smaller)."""
+    rng = np.random.default_rng(4)
+    T, C, S = 40, 6, 4
+    P = sp.csr_matrix(rng.integers(60, 251, (C, T)) * (rng.random((C, T)) < 0.7)).astype(np.uint8)
+    areas = rng.uniform(0.5, 1.5, T)
+    groups = [(np.arange(0, 20), 0.6), (np.arange(20, 40), 0.3)]
+    faces = np.repeat([11, 12], 20)
+    levels = np.array([250, 1000, 1000, 4000, 4000, 16000])
+    A, a, g = setup_instance(P, areas, groups, levels, 0.8, 0.5, seed=2, setups=S, per_face=None, faces=[11, 12])
+    assert A.shape == (C, S * T) and len(g) == S * len(groups)
+    sel = [0, 2, 3]
+    cov = group_coverage(A, a, g, sel).reshape(S, -1)
+    rep = setup_covered([P[j].toarray()[0] / 250 for j in sel], sel, levels[sel].tolist(), faces, seed=2, setups=S,
+                        rho=0.8, kappa=0.5)
+    want = [[float(areas[idx] @ rep[s, idx] / areas[idx].sum()) for idx, _ in groups] for s in range(S)]
+    np.testing.assert_allclose(cov, want, atol=1e-12)
+    res = solve(A, a, g, time_limit=10)
+    ok = lambda sub: np.all(group_coverage(A, a, g, list(sub)) >= np.array([r for _, r in g]) - 1e-9)  # noqa: E731
+    feasible = [sub for k in range(1, C + 1) for sub in itertools.combinations(range(C), k) if ok(sub)]
+    assert ok(res.chosen) and len(res.chosen) == min(len(x) for x in feasible)
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.6])
@@ -227,21 +275,23 @@ def test_the_setup_spread_fit_recovers_the_copulas_rho(rho):
     assert fit["below_without_spread"][-1] > 0.3
 
 
-def test_a_setup_quantile_instance_counts_what_the_report_counts():
-    """With a spread the instance's coverage of each face is union_share at the same quantile,
-    below the expected coverage without it."""
-    rng = np.random.default_rng(4)
-    T, C = 60, 5
-    P = sp.csr_matrix(rng.integers(0, 251, (C, T)) * (rng.random((C, T)) < 0.6)).astype(np.uint8)
-    areas = rng.uniform(0.5, 1.5, T)
-    groups = [(np.arange(0, 30), 0.5), (np.arange(30, 60), 0.2)]
-    sel = [0, 2, 3]
-    for spread in (None, (0.5, 0.9)):
-        A, a, g = instance(P, areas, groups, seed=2, spread=spread, per_face=None)
-        cov = group_coverage(A, a, g, sel)
-        share = union_share([P[j].toarray()[0] / 250 for j in sel], sel, seed=2, spread=spread)
-        want = [float((areas[idx] * share[idx]).sum() / areas[idx].sum()) for idx, _ in groups]
-        np.testing.assert_allclose(cov, want, atol=1e-12)
-        if spread is None:
-            plain = cov
-    assert np.all(cov < plain)
+def test_the_setup_sharing_fit_recovers_kappa():
+    """Faces of one setup seen from 4 poses at one exposure, their latents sharing κ = 0.5: the
+    quadrant fit finds κ within 0.1; from scans of independent setups (κ = 0) it finds under 0.1."""
+    from scipy.special import ndtr
+
+    def pairs(kappa, rho=0.9, groups=300, poses=4, n=100, seed=0):
+        rng = np.random.default_rng(seed)
+        out = []
+        for g in range(groups):
+            z = rng.standard_normal()
+            for k in range(poses):
+                w = np.sqrt(kappa) * z + np.sqrt(1 - kappa) * rng.standard_normal()
+                p = rng.uniform(0.1, 0.9, n)
+                y = ndtr(rho * w + np.sqrt(1 - rho * rho) * rng.standard_normal(n)) < p
+                out.append((p, y.astype(float), np.ones(n), (f"d{g % 3}", g, (float(k), 0.0, 0.0), 1000)))
+        return out
+
+    assert fit_setup_sharing(pairs(0.5), 0.9)["kappa"] == pytest.approx(0.5, abs=0.1)
+    assert fit_setup_sharing(pairs(0.0), 0.9)["kappa"] < 0.1
+

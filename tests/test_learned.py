@@ -74,6 +74,23 @@ def test_train_evaluate_predict(tiny, tmp_path):
     # |Δcov|: the covered-share error per configuration, FOV-only's is 1 − the covered share
     assert 0.0 <= r["3DSCP-Net"]["expected_coverage_error"] <= 1.0
     assert r["fov"]["coverage_error"] == pytest.approx(1.0 - r["fov"]["precision"], abs=1e-9)
+    # vpp calibrate: the setup spread (ρ on the scans, κ on scans of one setup) beside the kept
+    # map and the same weights; the planner's setups objective reads it
+    cal_model = tmp_path / "c.pt"
+    assert main(["calibrate", str(out), "--model", str(model), "--keep-map", "--one-setup", str(out),
+                 "--out", str(cal_model), "-q"]) == 0
+    c = load_checkpoint(cal_model)
+    assert c.meta["calibration"] == cal and 0.0 <= c.meta["setup_spread"]["rho"] <= 0.95
+    assert 0.0 <= c.meta["setup_spread"]["kappa"] <= 1.0 and c.meta["setup_spread"]["faces"] > 0
+    import torch
+
+    assert all(torch.equal(a, b) for a, b in zip(load_checkpoint(model).model.state_dict().values(),
+                                                 c.model.state_dict().values()))
+    # no scan to fit on: one message, exit 2, nothing written
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["calibrate", str(empty), "--model", str(model), "--out", str(tmp_path / "x.pt"), "-q"]) == 2
+    assert not (tmp_path / "x.pt").exists()
 
 
 def test_unet_baseline_trains_through_the_same_loop(tiny, tmp_path):

@@ -230,7 +230,7 @@ def cmd_plan(args) -> int:
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                    predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
                    leave_one_out=not args.no_leave_one_out, learned_objective=args.learned_objective,
-                   learned_union=args.learned_union, learned_confidence=args.learned_confidence)
+                   learned_union=args.learned_union, learned_setups=args.learned_setups)
     if args.setups > 1 or args.part_up == "auto":
         from vpp.planning.setups import plan_setups
 
@@ -357,11 +357,15 @@ def cmd_calibrate(args) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        got = calibrate_checkpoint(model, _scan_files(args.datasets), out, keep_map=args.keep_map, progress=say)
+        got = calibrate_checkpoint(model, _scan_files(args.datasets), out, keep_map=args.keep_map,
+                                   one_setup_files=_scan_files(args.one_setup) if args.one_setup else None,
+                                   progress=say)
     except ValueError as e:
         raise VppErrorArg(f"{model}: {e}") from None
     sp = got["setup_spread"]
-    print(f"setup spread ρ = {sp['rho']:.2f} ({sp['faces']} faces of {sp['scans']} scans)")
+    print(f"setup spread ρ = {sp['rho']:.2f} ({sp['faces']} faces of {sp['scans']} scans)"
+          + (f", shared between poses κ = {sp['kappa']:.2f}" if "kappa" in sp else
+             ": no κ (give scans of one setup with --one-setup for the planner's --learned-objective setups)"))
     print("quantile of the setup | faces below its share: target | with the spread | without")
     for lv, b, b0 in zip(sp["levels"], sp["below"], sp["below_without_spread"]):
         print(f"{lv:21.2f} | {1 - lv:29.2f} | {b:15.3f} | {b0:.3f}")
@@ -459,14 +463,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coverage", choices=("fov", "simulated", "learned"), default="simulated",
                    help="coverage model the planner optimises (default: simulated)")
     p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
-    p.add_argument("--learned-objective", choices=("threshold", "expected", "quantile"), default="threshold",
+    p.add_argument("--learned-objective", choices=("threshold", "expected", "setups"), default="threshold",
                    help="with --coverage learned: count the union of the model's thresholded predictions "
                         "(default), each face's expected coverage from its calibrated probabilities "
-                        "(slower set cover), or that coverage at the --learned-confidence quantile of "
-                        "each face's setup (the model's fitted setup spread)")
-    p.add_argument("--learned-confidence", type=float, default=0.9, metavar="C",
-                   help="with --learned-objective quantile: plan each face for this share of its "
-                        "possible setups (default 0.9)")
+                        "(slower set cover), or its coverage in each of --learned-setups setups sampled "
+                        "from them and the model's fitted setup spread (vpp calibrate)")
+    p.add_argument("--learned-setups", type=int, default=None, metavar="S",
+                   help="with --learned-objective setups: every requirement met in each of S sampled "
+                        "setups (default 10)")
     p.add_argument("--learned-union", choices=("independent", "comonotone"), default="independent",
                    help="expected coverage of several scans: their outcomes independent (default), or "
                         "going together (each triangle's highest probability: more cautious)")
@@ -567,12 +571,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("calibrate", help="fit a model's probability map and setup spread on scans it was not "
-                                         "trained on (for the planner's expected and quantile objectives)")
+                                         "trained on (for the planner's expected and setups objectives)")
     p.add_argument("datasets", nargs="+", help="dataset folders or scan files, each scan its own setup")
     p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
     p.add_argument("--out", required=True, help="calibrated checkpoint to write")
     p.add_argument("--keep-map", action="store_true",
                    help="keep the checkpoint's probability map, fit the setup spread only")
+    p.add_argument("--one-setup", nargs="+", default=None,
+                   help="datasets made with vpp dataset --one-setup: the share of a face's setup that its "
+                        "scans from other poses have in common (κ)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_calibrate)
 

@@ -171,10 +171,11 @@ SPREAD_MAX_TRIANGLES = 400
 
 def face_pairs(probabilities: list[np.ndarray], samples, calibration: dict | None = None,
                min_triangles: int = SPREAD_MIN_TRIANGLES, max_triangles: int = SPREAD_MAX_TRIANGLES,
-               seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(calibrated probabilities, labels, areas) of each face of each scan in ``samples`` that
-    the scan sees at least ``min_triangles`` triangles of, at most ``max_triangles`` of them;
-    the faces and areas come from the ``mesh.ply`` beside each scan file (:mod:`vpp.coverage.dataset`)."""
+               seed: int = 0) -> list[tuple]:
+    """(calibrated probabilities, labels, areas, key) of each face of each scan in ``samples``
+    that the scan sees at least ``min_triangles`` triangles of, at most ``max_triangles`` of them;
+    key = (dataset folder, face id, scanner position rounded to 0.1 mm, exposure in µs). The faces
+    and areas come from the ``mesh.ply`` beside each scan file (:mod:`vpp.coverage.dataset`)."""
     from vpp.coverage.dataset import load_scan
     from vpp.simulation.part import load_part
 
@@ -187,7 +188,10 @@ def face_pairs(probabilities: list[np.ndarray], samples, calibration: dict | Non
             mesh = load_part(folder / "mesh.ply", edge_length=None)
             meshes[folder] = (np.asarray(mesh.face_ids), np.asarray(mesh.areas))
         faces, areas = meshes[folder]
-        tri = load_scan(s.name)["triangles"].astype(np.int64)
+        d = load_scan(s.name)
+        tri = d["triangles"].astype(np.int64)
+        where = tuple(np.round(np.asarray(d["T_part_scanner"], float)[:3, 3], 1).tolist())
+        expo = int(round(float(d["exposure_us"])))
         q = calibrated(p, calibration)
         f = faces[tri]
         for face in np.unique(f):
@@ -196,16 +200,18 @@ def face_pairs(probabilities: list[np.ndarray], samples, calibration: dict | Non
                 continue
             if len(idx) > max_triangles:
                 idx = np.sort(rng.choice(idx, max_triangles, replace=False))
-            out.append((q[idx], s.labels[idx].astype(float), areas[tri[idx]]))
+            out.append((q[idx], s.labels[idx].astype(float), areas[tri[idx]], (str(folder), int(face), where, expo)))
     return out
 
 
 def _quantile_shares(pairs, rho: float, levels) -> np.ndarray:
     """(len(levels), len(pairs)): each face's covered share at each quantile of its setup
     (:func:`vpp.planning.expected.setup_quantile`, area-weighted over its triangles)."""
-    from vpp.planning.expected import setup_quantile
+    from vpp.planning.expected import conditional
 
-    return np.array([[float(np.dot(setup_quantile(q, rho, lv), a) / a.sum()) for q, _, a in pairs]
+    from scipy.special import ndtri
+
+    return np.array([[float(np.dot(conditional(q, rho, ndtri(lv)), a) / a.sum()) for q, _, a, *_ in pairs]
                      for lv in levels])
 
 
@@ -220,7 +226,7 @@ def fit_setup_spread(pairs, levels=SPREAD_LEVELS, step: float = 0.01, rho_max: f
     levels = tuple(float(lv) for lv in levels)
     if not pairs:
         raise ValueError("no face of any scan has enough visible triangles to fit the setup's spread")
-    obs = np.array([float(np.dot(y, a) / a.sum()) for _, y, a in pairs])
+    obs = np.array([float(np.dot(y, a) / a.sum()) for _, y, a, *_ in pairs])
     target = 1.0 - np.array(levels)
 
     def below(rho):
@@ -237,12 +243,45 @@ def fit_setup_spread(pairs, levels=SPREAD_LEVELS, step: float = 0.01, rho_max: f
             "below_without_spread": below(0.0).tolist(), "faces": len(pairs), "loss": loss(rho)}
 
 
-def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = False,
+def fit_setup_sharing(pairs, rho: float) -> dict:
+    """κ of the planner's setup spread (:mod:`vpp.planning.expected`): the correlation of a
+    face's latent between two scans of it at one exposure from two poses *in one setup*, from
+    ``pairs`` of :func:`face_pairs` of scans that share their setup within each dataset folder
+    (``vpp dataset --one-setup``). A face's share is below its median (the share at latent 0)
+    exactly when its latent is above 0, so the two scans fall on the same side of their medians
+    with probability 1/2 + arcsin(κ)/π (the bivariate normal's quadrant probability): κ =
+    sin(π·(concordant share − 1/2)), clipped to [0, 1]. Faces whose share equals its median
+    (none of them covered where the median is 0 too) are left out."""
+    from vpp.planning.expected import conditional
+
+    side = {}
+    for q, y, a, key in pairs:
+        med = float(np.dot(conditional(q, rho, 0.0), a) / a.sum())
+        obs = float(np.dot(y, a) / a.sum())
+        if abs(obs - med) > 1e-9:
+            side.setdefault((key[0], key[1], key[3]), []).append((key[2], obs < med))
+    agree = total = 0
+    for members in side.values():
+        for i in range(len(members)):
+            for j in range(i + 1, len(members)):
+                if members[i][0] != members[j][0]:
+                    total += 1
+                    agree += members[i][1] == members[j][1]
+    if total == 0:
+        raise ValueError("no face seen by two scans of one setup at one exposure from two poses: "
+                         "κ needs scans of one setup (vpp dataset --one-setup)")
+    share = agree / total
+    return {"kappa": float(np.clip(np.sin(np.pi * (share - 0.5)), 0.0, 1.0)), "concordant": float(share),
+            "pairs": int(total)}
+
+
+def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = False, one_setup_files=None,
                          progress: Callable[[str], None] | None = None) -> dict:
     """Fit a checkpoint's probability map (:func:`calibrate_probabilities`; kept with
-    ``keep_map``) and its setup spread (:func:`fit_setup_spread`) on ``scan_files`` (scans that
-    each have their own setup, not trained on), and write it to ``out_path``; returns the new
-    ``meta`` entries."""
+    ``keep_map``) and its setup spread (ρ, :func:`fit_setup_spread`) on ``scan_files`` (scans that
+    each have their own setup, not trained on), κ (:func:`fit_setup_sharing`) on
+    ``one_setup_files`` (scans sharing a setup per dataset folder), and write it to ``out_path``;
+    returns the new ``meta`` entries."""
     from vpp.coverage.net import load_checkpoint, save_checkpoint
 
     say = progress or (lambda m_: None)
@@ -258,6 +297,14 @@ def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = Fals
     spread = fit_setup_spread(face_pairs(prob, samples, cal))
     spread["scans"] = len(samples)
     say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
+    if one_setup_files:
+        one = load_samples(sorted(map(str, one_setup_files)), ck.meta.get("voxel_size", 0.28))
+        p1 = probability_samples(ck.model, ck.normalizer, one, ck.meta.get("group", 5))
+        sharing = fit_setup_sharing(face_pairs(p1, one, cal), spread["rho"])
+        spread.update(kappa=sharing["kappa"], kappa_fit={**sharing, "scans": len(one)})
+        say(f"setup sharing κ = {sharing['kappa']:.2f} from {sharing['pairs']} pairs of scans of one setup")
+    elif "kappa" in (ck.meta.get("setup_spread") or {}):
+        spread.update({k: ck.meta["setup_spread"][k] for k in ("kappa", "kappa_fit") if k in ck.meta["setup_spread"]})
     meta = {**ck.meta, "calibration": cal, "setup_spread": spread}
     import os
 
@@ -355,7 +402,8 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     ck = load_checkpoint(out_path)
     prob = probability_samples(ck.model, normalizer, va, group)
     meta = {**ck.meta, "calibration": calibrate_probabilities(prob, va)}
-    # and the spread of each face's coverage over setups (the planner's quantile objective)
+    # and the spread of each face's coverage over setups (the planner's setups objective; κ needs
+    # scans of one setup: vpp calibrate --one-setup)
     pairs = face_pairs(prob, va, meta["calibration"])
     if pairs:
         meta["setup_spread"] = {**fit_setup_spread(pairs), "scans": len(va)}

@@ -42,20 +42,21 @@ hash of (seed, triangle) (:func:`face_sample`), its coverage their covered area 
 (a ratio estimator: ±0.015 for a face whose triangles' shares spread by 0.3). The report computes
 each face's figure on the same sample.
 
-**At a confidence: the setup's spread** (``learned_objective="quantile"``). A calibrated probability
-is a mean over setups, and a face's setup (its roughness and albedo, the LED's output) is one draw
-for every scan of an execution: a face acquired less than expected in one view of an execution is
-acquired less in the others too. So faces miss their expected coverage together, and a plan made on
-the mean meets a tight requirement in about half of the executions (measured on the twin,
-benchmarks/RESULTS.md). The spread is modelled as a Gaussian copula: triangle i of face f is covered
-by scan j when Φ(ρ·z_f + √(1 − ρ²)·ε_ij) < p_ij, z_f ~ N(0, 1) one latent per face shared by every
-scan, ε_ij independent. Given z_f a scan covers the triangle with probability
-p' = Φ((Φ⁻¹(p) − ρ·z_f) / √(1 − ρ²)), whose mean over z_f is p again. The planner takes z_f at the
-``confidence`` quantile (:func:`setup_quantile`) and counts expected coverage on p' (the draws above,
-independent given z_f): each face then reaches its requirement in about ``confidence`` of the
-setups. ρ is fitted on scans that each have their own setup (:func:`vpp.coverage.train.fit_setup_spread`):
-the value for which each face's covered share falls below the model's quantiles as often as they
-say.
+**In sampled setups: the setup's spread** (``learned_objective="setups"``). A calibrated
+probability is a mean over setups, and on glossy metal one scan of a face is close to all or
+nothing: of the faces given a mean of 0.4–0.6, a tenth are acquired under 3 % and a tenth over 99 %
+(48 twin scans of unseen poses, each its own setup, benchmarks/RESULTS.md). A plan made on the mean
+meets a tight requirement about half the time. The spread is modelled as a Gaussian copula: scan j
+covers triangle i of face f when Φ(ρ·w_fj + √(1 − ρ²)·ε_ij) < p_ij, ε_ij independent, and the
+face's latent w_fj = √κ·z_{f,e(j)} + √(1 − κ)·η_fj shares a part z between the scans of the face
+at one exposure e (the setup's albedo and roughness move them together) and keeps a part η of
+its own. Given w, a scan covers the triangle with probability Φ((Φ⁻¹(p) − ρ·w) / √(1 − ρ²))
+(:func:`conditional`), whose mean over w is p again. :func:`setup_instance` draws S setups of every
+face's latents (z stratified over the S, η and ε hashed) and makes each setup its own block with
+its own groups: the exact set cover then meets every face's requirement in each of the S sampled
+setups, as ``--robust`` meets it in each of K what-if scans, without a scan. A plan met in S
+setups misses a new one with probability about 1/(S + 1) per face. ρ and κ are fitted on scans
+(:func:`vpp.coverage.train.fit_setup_spread`; κ from scans of one setup).
 """
 
 from __future__ import annotations
@@ -72,20 +73,22 @@ RESOLUTION = 250
 UNIONS = ("independent", "comonotone")
 
 
-def setup_quantile(probability: np.ndarray, rho: float, confidence: float) -> np.ndarray:
-    """Covered probabilities at the ``confidence`` quantile of a face's setup (module docstring):
-    Φ((Φ⁻¹(p) − ρ·z) / √(1 − ρ²)), z = Φ⁻¹(confidence); unchanged for ρ = 0, 0 and 1 kept."""
+#: Setups sampled by :func:`setup_instance` (``vpp plan --learned-setups``).
+SETUPS = 10
+
+
+def conditional(probability: np.ndarray, rho: float, w) -> np.ndarray:
+    """Covered probabilities given a face's setup latent ``w`` (module docstring):
+    Φ((Φ⁻¹(p) − ρ·w) / √(1 − ρ²)); unchanged for ρ = 0, and 0 and 1 kept."""
     from scipy.special import ndtr, ndtri
 
     p = np.clip(np.asarray(probability, float), 0.0, 1.0)
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     if not 0.0 <= rho < 1.0:
         raise ValueError(f"rho must be in [0, 1), got {rho}")
     if rho == 0.0:
-        return p
+        return np.broadcast_to(p, np.broadcast(p, np.asarray(w, float)).shape).copy()
     with np.errstate(divide="ignore"):
-        return ndtr((ndtri(p) - rho * ndtri(confidence)) / np.sqrt(1.0 - rho * rho))
+        return ndtr((ndtri(p) - rho * np.asarray(w, float)) / np.sqrt(1.0 - rho * rho))
 
 
 def to_units(probability: np.ndarray) -> np.ndarray:
@@ -117,14 +120,11 @@ def _draws(seed: int, cand: np.ndarray, tri: np.ndarray, union: str, scenarios: 
 
 
 def scenario_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, seed: int = 0,
-                  union: str = "independent", scenarios: int = SCENARIOS, spread=None) -> np.ndarray:
+                  union: str = "independent", scenarios: int = SCENARIOS) -> np.ndarray:
     """(S, n) bool: whether scan ``cand[n]`` covers triangle ``tri[n]`` in each scenario, for
-    probabilities ``p_units`` (uint8, :func:`to_units`); ``spread``: ``(rho, confidence)``, the
-    probabilities at that quantile of the setup first (:func:`setup_quantile`)."""
+    probabilities ``p_units`` (uint8, :func:`to_units`)."""
     k, v = _draws(seed, cand, tri, union, scenarios)
     p = np.asarray(p_units, float) / RESOLUTION
-    if spread is not None:
-        p = setup_quantile(p, *spread)
     s = np.arange(scenarios)[:, None]
     return (((s + k[None, :]) % scenarios) + v[None, :]) / scenarios < p[None, :]
 
@@ -153,18 +153,9 @@ def sampled_mask(part_faces: np.ndarray, candidates_mask: np.ndarray, seed: int 
     return out
 
 
-def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
-             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE,
-             spread=None):
-    """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
-    probabilities (:func:`to_units`; rows are candidate indices, column c is triangle
-    ``triangles[c]``, default c, as the draws are hashed from them):
-    S scenario blocks of boolean columns, areas tiled and divided by S, each group's triangles in
-    every block. Its union coverage of a group is the face's expected coverage averaged over the
-    scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it. ``per_face``: each
-    group (one face) stands on at most that many of its columns (:func:`face_sample` of their
-    triangles; None: all), the others dropped from the instance. ``spread``: ``(rho, confidence)``,
-    expected coverage at that quantile of each face's setup (module docstring)."""
+def _sampled(P, areas, groups, triangles, seed: int, per_face):
+    """``P`` (csr), ``areas``, ``groups`` and the columns' triangle ids with each group standing
+    on at most ``per_face`` of its columns (:func:`face_sample`; None: all)."""
     P = sp.csr_matrix(P)
     tri_all = np.arange(P.shape[1]) if triangles is None else np.asarray(triangles, np.int64)
     groups = [(np.asarray(idx, np.int64), r) for idx, r in groups]
@@ -177,9 +168,23 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
         at[cols] = np.arange(len(cols))
         groups = [(at[idx][keep[idx]], r) for idx, r in groups]
         P, areas, tri_all = P[:, cols], np.asarray(areas, float)[cols], tri_all[cols]
+    return P, np.asarray(areas, float), groups, tri_all
+
+
+def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
+             scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE):
+    """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
+    probabilities (:func:`to_units`; rows are candidate indices, column c is triangle
+    ``triangles[c]``, default c, as the draws are hashed from them):
+    S scenario blocks of boolean columns, areas tiled and divided by S, each group's triangles in
+    every block. Its union coverage of a group is the face's expected coverage averaged over the
+    scenarios, as :func:`vpp.planning.setcover.group_coverage` reports it. ``per_face``: each
+    group (one face) stands on at most that many of its columns (:func:`face_sample` of their
+    triangles; None: all), the others dropped from the instance."""
+    P, areas, groups, tri_all = _sampled(P, areas, groups, triangles, seed, per_face)
     n = P.shape[1]
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios, spread)
+    hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios)
     blocks = []
     for s in range(scenarios):
         B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
@@ -192,7 +197,7 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
 
 
 def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: int = 0, union: str = "independent",
-                scenarios: int = SCENARIOS, spread=None) -> np.ndarray:
+                scenarios: int = SCENARIOS) -> np.ndarray:
     """(T,) float: each triangle's covered share over the scenarios by the union of scans with
     these (T,) probabilities and candidate indices: what :func:`instance` counts for them."""
     n = len(probabilities[0]) if probabilities else 0
@@ -200,6 +205,79 @@ def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: in
     for p, c in zip(probabilities, candidates):
         units = to_units(p)
         tri = np.flatnonzero(units)
-        covered[:, tri] |= scenario_hits(units[tri], np.full(len(tri), int(c)), tri, seed, union, scenarios,
-                                         spread)
+        covered[:, tri] |= scenario_hits(units[tri], np.full(len(tri), int(c)), tri, seed, union, scenarios)
     return covered.mean(axis=0)
+
+
+def setup_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, face: np.ndarray, level: np.ndarray,
+               seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0) -> np.ndarray:
+    """(S, n) bool: whether scan ``cand[n]`` (at exposure ``level[n]``, an integer such as its
+    exposure in µs) covers triangle ``tri[n]`` of face ``face[n]`` in each of S sampled setups
+    (module docstring): z per (setup, face, exposure) stratified over the S setups, η per (setup,
+    face, scan) and ε per (scan, triangle) hashed, so that each draw is a function of its keys and
+    the seed only."""
+    from scipy.special import ndtri
+
+    if not 0.0 <= kappa <= 1.0:
+        raise ValueError(f"kappa must be in [0, 1], got {kappa}")
+    cand, tri = np.asarray(cand, np.int64), np.asarray(tri, np.int64)
+    face, level = np.asarray(face, np.int64), np.asarray(level, np.int64)
+    k, v = _draws(seed, cand, tri, "independent", setups)
+    # z: for each (face, exposure) a random permutation of the S strata (not a cyclic shift, which
+    # would tie the few faces' latents to one another), a hashed position within each stratum
+    keys, at = np.unique(np.stack([face, level]), axis=1, return_inverse=True)
+    at = np.asarray(at).reshape(-1)
+    s_idx = np.arange(setups, dtype=np.int64)
+    rank_h, pos_h = _draws(seed + 0x5A5A5A, keys[1][:, None] + 0 * s_idx, keys[0][:, None] * setups + s_idx,
+                           "independent", 1 << 30)
+    strata = np.argsort(np.argsort(rank_h, axis=1, kind="stable"), axis=1, kind="stable")
+    Z = ndtri(np.clip((strata + pos_h) / setups, 1e-12, 1 - 1e-12))          # (keys, S)
+    p = np.asarray(p_units, float) / RESOLUTION
+    out = np.empty((setups, len(p)), bool)
+    for s in range(setups):
+        z = Z[at, s]
+        eta = ndtri(np.clip(_draws(seed + 0xE7A000 + 7919 * s, cand, face, "independent", setups)[1], 1e-12, 1 - 1e-12))
+        w = np.sqrt(kappa) * z + np.sqrt(1.0 - kappa) * eta
+        out[s] = ((s + k) % setups + v) / setups < conditional(p, rho, w)
+    return out
+
+
+def setup_instance(P: sp.spmatrix, areas: np.ndarray, groups, levels: np.ndarray, rho: float, kappa: float,
+                   seed: int = 0, setups: int = SETUPS, triangles: np.ndarray | None = None,
+                   per_face: int | None = PER_FACE, faces=None):
+    """The set-cover instance of S sampled setups (module docstring) from ``P`` (n_candidates,
+    n_columns) uint8 probabilities, as :func:`instance` takes it, and ``levels`` (n_candidates,)
+    each candidate's exposure level: S blocks of boolean columns, the groups repeated in each
+    block with their columns offset (setup-major, the layout of :func:`vpp.planning.robust.stack`),
+    so that a face's requirement must hold in every setup. ``faces``: the key of each group in
+    the draws (its face id; default its index)."""
+    P, areas, groups, tri_all = _sampled(P, areas, groups, triangles, seed, per_face)
+    n = P.shape[1]
+    key = np.full(n, -1, np.int64)
+    for g, (idx, _) in enumerate(groups):
+        key[idx] = g if faces is None else int(faces[g])
+    rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+    hits = setup_hits(P.data, rows, tri_all[P.indices], key[P.indices], np.asarray(levels, np.int64)[rows],
+                      seed, setups, rho, kappa)
+    blocks = []
+    for s in range(setups):
+        B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
+        B.eliminate_zeros()
+        blocks.append(B)
+    A = sp.hstack(blocks, format="csr")
+    return A, np.tile(areas, setups), [(idx + s * n, r) for s in range(setups) for idx, r in groups]
+
+
+def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
+                  seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0) -> np.ndarray:
+    """(S, T) bool: the triangles the union of scans with these (T,) probabilities, candidate
+    indices and exposure levels covers in each sampled setup, ``faces`` every triangle's draw
+    key (face id): what :func:`setup_instance` counts for them."""
+    n = len(faces)
+    covered = np.zeros((setups, n), bool)
+    for p, c, lv in zip(probabilities, candidates, levels):
+        units = to_units(p)
+        tri = np.flatnonzero(units)
+        covered[:, tri] |= setup_hits(units[tri], np.full(len(tri), int(c)), tri, np.asarray(faces)[tri],
+                                      np.full(len(tri), int(lv)), seed, setups, rho, kappa)
+    return covered

@@ -56,9 +56,7 @@ from vpp.simulation.scanner import Scanner
 #: candidate together covers of it (all of it would take every candidate that sees a sliver).
 BEST_EFFORT = 0.9
 #: What ``coverage="learned"`` counts (:func:`plan`'s ``learned_objective``).
-LEARNED_OBJECTIVES = ("threshold", "expected", "quantile")
-#: ``learned_objective="quantile"``: the quantile of each face's setup the plan is made for.
-LEARNED_CONFIDENCE = 0.9
+LEARNED_OBJECTIVES = ("threshold", "expected", "setups")
 
 
 @dataclass
@@ -153,7 +151,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
          learned_objective: str = "threshold", learned_union: str = "independent",
-         learned_confidence: float = LEARNED_CONFIDENCE) -> Plan:
+         learned_setups: int | None = None) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -171,10 +169,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     calibrated probabilities (:mod:`vpp.planning.expected`; ``learned_union``: how several scans'
     outcomes go together, ``"independent"`` or ``"comonotone"``; measured: closer to the twin on
     the faces of given plans, but the plans it chooses are further from it, benchmarks/RESULTS.md);
-    ``"quantile"`` the expected coverage at the ``learned_confidence`` quantile of each face's
-    setup, with the spread the model's checkpoint carries (``meta["setup_spread"]``, fitted by
-    ``vpp calibrate``; module :mod:`vpp.planning.expected`)."""
-    from vpp.planning.expected import UNIONS, instance, sampled_mask
+    ``"setups"`` each face's coverage in each of ``learned_setups`` (default
+    :data:`vpp.planning.expected.SETUPS`) setups sampled from the model's calibrated probabilities
+    and the setup spread its checkpoint carries (``meta["setup_spread"]``, fitted by
+    ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
+    from vpp.planning.expected import SETUPS, UNIONS, instance, sampled_mask, setup_instance
     from vpp.planning.setcover import group_coverage, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
@@ -184,29 +183,35 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     # expected coverage's draws and each face's sample (module expected): the same for the set
     # cover and the report
     expected = ({"seed": seed, "union": learned_union}
-                if coverage == "learned" and learned_objective in ("expected", "quantile") else None)
-    if expected and learned_objective == "quantile":
-        spread = (getattr(getattr(predictor, "checkpoint", None), "meta", None) or {}).get("setup_spread")
-        if not spread:
+                if coverage == "learned" and learned_objective == "expected" else None)
+    # sampled setups (module expected): the model's setup spread, from its checkpoint
+    setups = None
+    if coverage == "learned" and learned_objective == "setups":
+        spread = (getattr(getattr(predictor, "checkpoint", None), "meta", None) or {}).get("setup_spread") or {}
+        if "rho" not in spread or "kappa" not in spread:
             raise ValueError(f"{getattr(predictor, 'path', 'the coverage model')}: the model carries no setup "
-                             "spread for --learned-objective quantile (fit one with `vpp calibrate`)")
-        if not 0.0 < learned_confidence < 1.0:
-            raise ValueError(f"learned_confidence must be in (0, 1), got {learned_confidence}")
-        expected["spread"] = (float(spread["rho"]), float(learned_confidence))
-
+                             "spread (ρ and κ) for --learned-objective setups: fit one with `vpp calibrate "
+                             "SCANS --one-setup SCANS_OF_ONE_SETUP`")
+        n_setups = int(SETUPS if learned_setups is None else learned_setups)
+        if n_setups < 1:
+            raise ValueError(f"learned_setups must be at least 1, got {n_setups}")
+        if robust:
+            raise ValueError("--learned-objective setups samples its own setups: not with --robust")
+        setups = {"seed": seed, "setups": n_setups, "rho": float(spread["rho"]), "kappa": float(spread["kappa"])}
+    graded = expected or setups        # the learned model's probabilities, not its decisions
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    sample = sampled_mask(part.face_ids, roi_mask, seed) if expected else None
+    sample = sampled_mask(part.face_ids, roi_mask, seed) if graded else None
     cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
     cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
     A = coverage_matrix(part, scanner, cands, roi_mask, coverage, scale=scale, seed=seed,
                         predictor=predictor, progress=say, terms=terms, workers=workers,
-                        probabilities=expected is not None) if cands else None
+                        probabilities=graded is not None) if cands else None
     req = face_requirements(roi)
     groups, group_faces = [], []
     for f, r in sorted(req.items()):
@@ -221,19 +226,30 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         rows = np.arange(A.shape[0])
         # expected coverage: sampled scenarios of every scan's outcome as blocks of boolean
         # columns, one group per face over all of them (module expected), the same requirements
-        A, areas_A, groups_A = (instance(A, areas, groups, triangles=roi_idx, **expected) if expected
-                                else (A, areas, groups))
+        if expected:
+            A, areas_A, groups_A = instance(A, areas, groups, triangles=roi_idx, **expected)
+        elif setups:
+            # one block per sampled setup, each face's requirement in each (module expected)
+            A, areas_A, groups_A = setup_instance(A, areas, groups, [int(round(c.exposure_us)) for c in cands],
+                                                  setups["rho"], setups["kappa"], seed, setups["setups"],
+                                                  triangles=roi_idx, faces=group_faces)
+        else:
+            areas_A, groups_A = areas, groups
         # a face that no candidate set can give its requirement is planned for the most it can
         # get (BEST_EFFORT of what every candidate together covers), its specs then unreachable
-        best = group_coverage(A, areas_A, groups_A, range(A.shape[0]))
-        unmet_groups = {g for g, (_, r) in enumerate(groups) if best[g] + 1e-9 < r}
-        need = [BEST_EFFORT * best[g] if g in unmet_groups else r for g, (_, r) in enumerate(groups)]
-        groups_plan = [(idx, need[g]) for g, (idx, _) in enumerate(groups_A)]
+        # (under sampled setups: in any one of them)
+        best_A = group_coverage(A, areas_A, groups_A, range(A.shape[0]))
+        short_A = [best_A[i] + 1e-9 < r for i, (_, r) in enumerate(groups_A)]
+        unmet_groups = {i % len(groups) for i, s_ in enumerate(short_A) if s_}
+        groups_plan = [(idx, BEST_EFFORT * best_A[i] if short_A[i] else r) for i, (idx, r) in enumerate(groups_A)]
+        best = best_A.reshape(-1, len(groups)).min(axis=0)
         A_opt, areas_opt, groups_opt = A, areas_A, groups_plan
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas_A, groups_plan, cost, robust, shortlist, seed, scale, say,
-                cache_dir, robust_margin, workers, plain=(areas, [(idx, need[g]) for g, (idx, _) in enumerate(groups)]))
+                cache_dir, robust_margin, workers,
+                plain=(areas, [(idx, BEST_EFFORT * best[g] if g in unmet_groups else r)
+                               for g, (idx, r) in enumerate(groups)]))
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -274,9 +290,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             solver["learned_objective"] = learned_objective
             if expected:
                 solver["learned_union"] = learned_union
-            if expected and "spread" in expected:
-                solver["learned_confidence"] = float(learned_confidence)
-                solver["setup_spread_rho"] = expected["spread"][0]
+            if setups:
+                from vpp.planning.robust import setups_met as _met
+
+                solver["learned_setups"] = {
+                    "setups": setups["setups"], "rho": setups["rho"], "kappa": setups["kappa"],
+                    # the plan's own estimate: the sampled setups in which it meets every face
+                    "met": int(_met(A_opt, areas_opt, groups_opt, chosen, len(groups), redundancy)[1].sum())}
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
@@ -312,8 +332,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
                                predictor=predictor, robot=robot, progress=say, terms=terms,
-                               expected=expected)
-        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected)
+                               expected=expected or ({"seed": seed, "union": "independent"} if setups else None))
+        kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected,
+                  setups=setups, within=sample)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
         after = predicted_coverage(part, scanner, refined, **kw)[coverage]
         met = lambda cov: {f for f, r in req.items()  # noqa: E731
@@ -324,7 +345,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             say("refinement lost a face requirement: kept the unrefined poses")
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,
-                                 expected=expected)
+                                 expected=expected, setups=setups, within=sample)
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
@@ -516,12 +537,16 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
 
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,
                        predictor: Callable | None = None, models=("fov", "simulated"), terms=(),
-                       expected: dict | None = None) -> dict[str, np.ndarray]:
+                       expected: dict | None = None, setups: dict | None = None,
+                       within: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Model → (T,) bool union over the poses of the triangles each model predicts covered; with
     ``expected`` (``{"seed": …, "union": …}``), ``learned`` is instead the (T,) float expected
     covered share over the scenarios of :mod:`vpp.planning.expected`, as the set cover counts it
-    (each pose's draws are its ``candidate``'s)."""
-    from vpp.planning.expected import union_share
+    (each pose's draws are its ``candidate``'s); with ``setups`` (``{"seed", "setups", "rho",
+    "kappa"}``) each face's triangles covered in the sampled setup where the face gets least (its
+    share over the triangles of ``within``, the sample that stands for it), as the set cover
+    requires it of every setup."""
+    from vpp.planning.expected import setup_covered, union_share
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig
@@ -537,11 +562,21 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
             out["fov"] |= vis
         if "simulated" in out:
             out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points), mask=vis)
-        if "learned" in out and predictor is not None and expected:
+        if "learned" in out and predictor is not None and (expected or setups):
             probs.append(predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0])
         elif "learned" in out and predictor is not None:
             out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
     if "learned" in out and predictor is not None and expected:
         out["learned"] = (union_share(probs, [p.candidate for p in poses], **expected) if poses
                           else np.zeros(part.n_triangles))
+    if "learned" in out and predictor is not None and setups:
+        cov = setup_covered(probs, [p.candidate for p in poses], [int(round(p.exposure_us)) for p in poses],
+                            part.face_ids, **setups)
+        worst = np.zeros(part.n_triangles, bool)
+        w = part.areas if within is None else part.areas * within
+        for f in np.unique(part.face_ids):
+            m = part.face_ids == f
+            share = cov[:, m] @ w[m] / max(float(w[m].sum()), 1e-300)
+            worst[m] = cov[int(np.argmin(share)), m]
+        out["learned"] = worst
     return out

@@ -37,12 +37,10 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mask: np.ndarray, model: str,
                  scale: float = 0.2, seed: int = 0, predictor: Callable | None = None, robot=None,
                  max_eval: int = 12, margin_mm: float = 1.0, progress: Callable[[str], None] | None = None,
-                 terms=(), expected: dict | None = None) -> list[PlannedPose]:
-    """Refined copies of ``poses`` (see the module docstring); ``expected`` (the plan's
-    ``{"seed": …, "union": …[, "spread": (ρ, confidence)]}``): the learned model's expected
-    covered area (its calibrated probabilities, at that quantile of the setup with ``spread``,
-    :mod:`vpp.planning.expected`) instead of its thresholded one."""
-    from vpp.planning.expected import setup_quantile
+                 terms=(), expected=False) -> list[PlannedPose]:
+    """Refined copies of ``poses`` (see the module docstring); ``expected``: the learned model's
+    expected covered area (its calibrated probabilities, :mod:`vpp.planning.expected`) instead of
+    its thresholded one."""
     import nlopt
 
     from vpp.coverage.label import covered_triangles
@@ -60,10 +58,7 @@ def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mas
         if not (vis & roi_mask).any():
             return vis & roi_mask
         if model == "learned" and expected:
-            p = predictor.expected(part, scanner, cfg, [cfg.exposure_us], visible=vis)[0]
-            if expected.get("spread"):
-                p = setup_quantile(p, *expected["spread"])
-            return p * (vis & roi_mask)
+            return predictor.expected(part, scanner, cfg, [cfg.exposure_us], visible=vis)[0] * (vis & roi_mask)
         if model == "learned":
             return np.asarray(predictor(part, scanner, cfg), bool) & vis & roi_mask
         try:
