@@ -404,7 +404,7 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
     from types import SimpleNamespace
 
     from vpp.coverage.predict import load_predictor
-    from vpp.planning.expected import sampled_mask, setup_covered, union_share
+    from vpp.planning.expected import sampled_mask, setup_covered, union_share  # noqa: F401
     from vpp.simulation.config import ScanConfig
 
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
@@ -421,7 +421,7 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
     cands = [q.candidate for q in p.poses]
     cov = setup_covered(probs, cands, [int(round(q.exposure_us)) for q in p.poses], box.face_ids, seed=0,
                         setups=6, rho=0.8, kappa=0.5)
-    sample = sampled_mask(box.face_ids, np.isin(box.face_ids, [1, 3]), seed=0)
+    sample = sampled_mask(box.face_ids, np.isin(box.face_ids, [1, 3]), seed=0, per_face=100)
     mean = union_share(probs, cands, seed=0)
     all_met = True
     for s in p.specs:
@@ -433,6 +433,12 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
         assert (s["status"] == "ok") == (per_setup.min() + 1e-9 >= s["required_coverage"])
         all_met &= s["status"] == "ok"
     assert info["met"] == (6 if all_met else info["met"]) and 0 <= info["met"] <= 6
+    # the check on 200 setups of other draws, recomputed
+    from vpp.planning.expected import setups_met
+
+    again = setups_met(probs, cands, [int(round(q.exposure_us)) for q in p.poses], box.face_ids, box.areas,
+                       {1: 0.3, 3: 0.05}, sample, 1_000_003, 200, 0.8, 0.5)
+    assert info["holdout"] == again and 0.0 <= again["met"] <= min(again["faces"].values())
     monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8}}))
     with pytest.raises(ValueError, match="vpp calibrate"):
         plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,

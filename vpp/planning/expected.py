@@ -55,7 +55,8 @@ its own. Given w, a scan covers the triangle with probability Φ((Φ⁻¹(p) −
 face's latents (z stratified over the S, η and ε hashed) and makes each setup its own block with
 its own groups: the exact set cover then meets every face's requirement in each of the S sampled
 setups, as ``--robust`` meets it in each of K what-if scans, without a scan. A plan met in S
-setups misses a new one with probability about 1/(S + 1) per face. ρ and κ are fitted on scans
+setups misses a new one with probability about 1/(S + 1) per face, and more, since the set cover
+picks the plan that just meets those S: :func:`setups_met` checks it on setups of other draws. ρ and κ are fitted on scans
 (:func:`vpp.coverage.train.fit_setup_spread`; κ from scans of one setup).
 """
 
@@ -75,6 +76,11 @@ UNIONS = ("independent", "comonotone")
 
 #: Setups sampled by :func:`setup_instance` (``vpp plan --learned-setups``).
 SETUPS = 10
+#: Triangles of a face that stand for it in each sampled setup (S blocks of them).
+SETUP_PER_FACE = 100
+#: Setups of other draws on which a plan is checked (:func:`setups_met`): its estimate of its
+#: first-time-right rate from setups it was not made with.
+HOLDOUT_SETUPS = 200
 
 
 def conditional(probability: np.ndarray, rho: float, w) -> np.ndarray:
@@ -281,3 +287,27 @@ def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels
         covered[:, tri] |= setup_hits(units[tri], np.full(len(tri), int(c)), tri, np.asarray(faces)[tri],
                                       np.full(len(tri), int(lv)), seed, setups, rho, kappa)
     return covered
+
+
+def setups_met(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
+               areas: np.ndarray, requirements: dict, within: np.ndarray, seed: int, setups: int = HOLDOUT_SETUPS,
+               rho: float = 0.0, kappa: float = 0.0) -> dict:
+    """A plan's scans (their (T,) probabilities, candidate keys and exposure levels) checked in
+    ``setups`` sampled setups of the draws of ``seed``: per face of ``requirements`` ({face:
+    required share}, each face's share over its triangles in ``within``), the share of the setups
+    that give it its requirement, and the share that give every face its own (the plan's
+    first-time-right estimate under the model)."""
+    within = np.asarray(within, bool)
+    cov = setup_covered([np.asarray(p, float) * within for p in probabilities], candidates, levels, faces, seed,
+                        setups, rho, kappa)
+    ok = np.ones(setups, bool)
+    per = {}
+    for f, r in sorted(requirements.items()):
+        m = (np.asarray(faces) == f) & within
+        if not m.any():
+            continue
+        share = cov[:, m] @ areas[m] / areas[m].sum()
+        met = share + 1e-9 >= r
+        per[str(f)] = float(met.mean())
+        ok &= met
+    return {"setups": int(setups), "seed": int(seed), "met": float(ok.mean()), "faces": per}

@@ -173,7 +173,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     :data:`vpp.planning.expected.SETUPS`) setups sampled from the model's calibrated probabilities
     and the setup spread its checkpoint carries (``meta["setup_spread"]``, fitted by
     ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
-    from vpp.planning.expected import SETUPS, UNIONS, instance, sampled_mask, setup_instance
+    from vpp.planning.expected import PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, sampled_mask, setup_instance
     from vpp.planning.setcover import group_coverage, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
@@ -205,7 +205,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    sample = sampled_mask(part.face_ids, roi_mask, seed) if graded else None
+    sample = (sampled_mask(part.face_ids, roi_mask, seed, SETUP_PER_FACE if setups else PER_FACE) if graded
+              else None)
     cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
     cands, joints, out_of_reach = reachable_candidates(part, scanner, cand_mask, robot, coverage, seed,
                                                        candidate_options, say)
@@ -232,7 +233,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             # one block per sampled setup, each face's requirement in each (module expected)
             A, areas_A, groups_A = setup_instance(A, areas, groups, [int(round(c.exposure_us)) for c in cands],
                                                   setups["rho"], setups["kappa"], seed, setups["setups"],
-                                                  triangles=roi_idx, faces=group_faces)
+                                                  triangles=roi_idx, faces=group_faces, per_face=SETUP_PER_FACE)
         else:
             areas_A, groups_A = areas, groups
         # a face that no candidate set can give its requirement is planned for the most it can
@@ -346,6 +347,21 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,
                                  expected=expected, setups=setups, within=sample)
+    if setups and poses and predictor is not None:
+        # the plan checked on setups of other draws: its first-time-right estimate under the model
+        from vpp.planning.expected import HOLDOUT_SETUPS, setups_met
+        from vpp.coverage.visibility import visible as _visible
+        from vpp.simulation.config import ScanConfig as _Config
+
+        probs = []
+        for q in poses:
+            cfg = _Config(q.T_part_scanner, q.exposure_us)
+            probs.append(predictor.expected(part, scanner, cfg, [q.exposure_us], visible=_visible(part, scanner, cfg))[0])
+        solver["learned_setups"]["holdout"] = setups_met(
+            probs, [q.candidate for q in poses], [int(round(q.exposure_us)) for q in poses], part.face_ids, part.areas,
+            req, sample, seed + 1_000_003, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
+        say(f"sampled setups: the plan meets every face in {solver['learned_setups']['holdout']['met']:.0%} of "
+            f"{HOLDOUT_SETUPS} setups it was not made with")
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
