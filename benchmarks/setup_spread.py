@@ -14,7 +14,8 @@ its calibrated mean probability and its covered share. Printed:
    quantile's share (target 1 − L);
 4. κ (:func:`vpp.coverage.train.fit_setup_sharing`) on the ``--one-setup`` scans, and the same
    quadrant fit on ``--scans``, where two scans of a face never share a setup: what the latent
-   shares through the model's own error on that face rather than through the setup.
+   shares through the model's own error on that face rather than through the setup; and the
+   same fit between two exposures of one pose in one setup (the planner takes it as 0).
 """
 
 from __future__ import annotations
@@ -71,6 +72,9 @@ def main() -> None:
           f"{within['pairs']} pairs)")
     print(f"kappa across setups ({n} scans): {across['kappa']:.2f} (concordant {across['concordant']:.3f}, "
           f"{across['pairs']} pairs)")
+    expo = fit_setup_sharing(one, fit["rho"], between="exposures")
+    print(f"kappa within one setup between two exposures of one pose: {expo['kappa']:.2f} "
+          f"(concordant {expo['concordant']:.3f}, {expo['pairs']} pairs)")
 
 
 if __name__ == "__main__":

@@ -243,7 +243,7 @@ def fit_setup_spread(pairs, levels=SPREAD_LEVELS, step: float = 0.01, rho_max: f
             "below_without_spread": below(0.0).tolist(), "faces": len(pairs), "loss": loss(rho)}
 
 
-def fit_setup_sharing(pairs, rho: float) -> dict:
+def fit_setup_sharing(pairs, rho: float, between: str = "poses") -> dict:
     """κ of the planner's setup spread (:mod:`vpp.planning.expected`): the correlation of a
     face's latent between two scans of it at one exposure from two poses *in one setup*, from
     ``pairs`` of :func:`face_pairs` of scans that share their setup within each dataset folder
@@ -251,7 +251,8 @@ def fit_setup_sharing(pairs, rho: float) -> dict:
     exactly when its latent is above 0, so the two scans fall on the same side of their medians
     with probability 1/2 + arcsin(κ)/π (the bivariate normal's quadrant probability): κ =
     sin(π·(concordant share − 1/2)), clipped to [0, 1]. Faces whose share equals its median
-    (none of them covered where the median is 0 too) are left out."""
+    (none of them covered where the median is 0 too) are left out. ``between="exposures"``: the
+    same for two scans of a face from one pose at two exposures (what the planner takes as 0)."""
     from vpp.planning.expected import conditional
 
     side = {}
@@ -259,7 +260,11 @@ def fit_setup_sharing(pairs, rho: float) -> dict:
         med = float(np.dot(conditional(q, rho, 0.0), a) / a.sum())
         obs = float(np.dot(y, a) / a.sum())
         if abs(obs - med) > 1e-9:
-            side.setdefault((key[0], key[1], key[3]), []).append((key[2], obs < med))
+            if between == "poses":      # one exposure, two poses
+                group, other = (key[0], key[1], key[3]), key[2]
+            else:                       # one pose, two exposures
+                group, other = (key[0], key[1], key[2]), key[3]
+            side.setdefault(group, []).append((other, obs < med))
     agree = total = 0
     for members in side.values():
         for i in range(len(members)):

@@ -44,9 +44,10 @@ each face's figure on the same sample.
 
 **In sampled setups: the setup's spread** (``learned_objective="setups"``). A calibrated
 probability is a mean over setups, and on glossy metal one scan of a face is close to all or
-nothing: of the faces given a mean of 0.4–0.6, a tenth are acquired under 3 % and a tenth over 99 %
-(48 twin scans of unseen poses, each its own setup, benchmarks/RESULTS.md). A plan made on the mean
-meets a tight requirement about half the time. The spread is modelled as a Gaussian copula: scan j
+nothing: of the faces given a mean of 0.4–0.6, a tenth are acquired under 1 % and a tenth over 99 %
+(48 twin scans of unseen poses, each its own setup, benchmarks/RESULTS.md), and 67 % of the
+faces get less than their mean: a plan that just meets a face's requirement on the mean misses
+it in most setups. The spread is modelled as a Gaussian copula: scan j
 covers triangle i of face f when Φ(ρ·w_fj + √(1 − ρ²)·ε_ij) < p_ij, ε_ij independent, and the
 face's latent w_fj = √κ·z_{f,e(j)} + √(1 − κ)·η_fj shares a part z between the scans of the face
 at one exposure e (the setup's albedo and roughness move them together) and keeps a part η of
@@ -56,8 +57,9 @@ face's latents (z stratified over the S, η and ε hashed) and makes each setup 
 its own groups: the exact set cover then meets every face's requirement in each of the S sampled
 setups, as ``--robust`` meets it in each of K what-if scans, without a scan. A plan met in S
 setups misses a new one with probability about 1/(S + 1) per face, and more, since the set cover
-picks the plan that just meets those S: :func:`setups_met` checks it on setups of other draws. ρ and κ are fitted on scans
-(:func:`vpp.coverage.train.fit_setup_spread`; κ from scans of one setup).
+picks the plan that just meets those S: :func:`setups_met` checks it on setups of other draws.
+ρ and κ are fitted on scans (:func:`vpp.coverage.train.fit_setup_spread`, ρ at most 0.95, which
+the twin's scans reach; κ from scans of one setup, :func:`vpp.coverage.train.fit_setup_sharing`).
 """
 
 from __future__ import annotations
