@@ -6,7 +6,7 @@
 What ``vpp plan --learned-objective setups`` reports as ``solver.learned_setups.holdout``, for a
 plan made any way (a threshold plan, an older plan, a plan of another planner): the plan's scans
 checked in ``--setups`` setups sampled from the model's calibrated probabilities and its setup
-spread (:func:`vpp.planning.expected.setups_met`), each face on the triangles that stand for it
+spread (:func:`vpp.planning.expected.holdout_setups`), each face on the triangles that stand for it
 (:data:`vpp.planning.expected.SETUP_PER_FACE`), once per seed. plan.json does not keep the
 candidate index that keys a scan's draws in the planner: scan k is keyed 100000 + k here, which is
 another sample of the same model. Compare with the twin's executions
@@ -22,7 +22,7 @@ import numpy as np
 
 from vpp.coverage.predict import load_predictor
 from vpp.coverage.visibility import visible
-from vpp.planning.expected import HOLDOUT_SETUPS, SETUP_PER_FACE, sampled_mask, setups_met
+from vpp.planning.expected import HOLDOUT_SETUPS, SETUP_PER_FACE, holdout_setups, sampled_mask
 from vpp.planning.plan import face_requirements
 from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
@@ -55,7 +55,7 @@ def main() -> None:
         levels.append(int(round(cfg.exposure_us)))
     print(f"{args.plan}: {len(probs)} scans; setup spread rho {spread['rho']:.2f}, kappa {spread['kappa']:.2f}")
     for seed in args.seeds:
-        r = setups_met(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within, seed,
+        r = holdout_setups(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within, seed,
                        args.setups, spread["rho"], spread["kappa"])
         faces = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r["faces"].items(), key=lambda t: t[1])[:5])
         print(f"seed {seed}: every face met in {r['met']:.1%} of {args.setups} setups; weakest faces: {faces}")

@@ -9,7 +9,7 @@ import scipy.sparse as sp
 
 from vpp.coverage.train import calibrate_probabilities, calibrated, fit_setup_sharing, fit_setup_spread
 from vpp.planning.expected import (SCENARIOS, conditional, face_sample, instance, sampled_mask, scenario_hits,
-                                   setup_covered, setup_hits, setup_instance, setups_met, to_units, union_share)
+                                   holdout_setups, setup_covered, setup_hits, setup_instance, to_units, union_share)
 from vpp.planning.robust import stack
 from vpp.planning.setcover import group_coverage, solve
 
@@ -298,7 +298,7 @@ def test_the_setup_sharing_fit_recovers_kappa():
 
 
 def test_a_plan_checked_in_held_out_setups_meets_a_face_as_its_spread_says():
-    """setups_met: one scan of a face of 2000 triangles at p = 0.5. Without spread (ρ = 0) every
+    """holdout_setups: one scan of a face of 2000 triangles at p = 0.5. Without spread (ρ = 0) every
     setup gives it about half (0.45 met everywhere, 0.55 nowhere); with ρ = 0.9 and the face's
     latent its own, the share of setups giving it at least the share at latent w is Φ(w)-like:
     the share at w = 0 (the median, 0.5) is met in about half of 400 setups."""
@@ -307,7 +307,7 @@ def test_a_plan_checked_in_held_out_setups_meets_a_face_as_its_spread_says():
     areas = np.ones(n)
     p = [np.full(n, 0.5)]
     within = np.ones(n, bool)
-    flat = [setups_met(p, [1], [1000], faces, areas, {3: r}, within, seed=1, setups=50)["met"] for r in (0.45, 0.55)]
+    flat = [holdout_setups(p, [1], [1000], faces, areas, {3: r}, within, seed=1, setups=50)["met"] for r in (0.45, 0.55)]
     assert flat == [1.0, 0.0]
-    spread = setups_met(p, [1], [1000], faces, areas, {3: 0.5}, within, seed=1, setups=400, rho=0.9, kappa=0.5)
+    spread = holdout_setups(p, [1], [1000], faces, areas, {3: 0.5}, within, seed=1, setups=400, rho=0.9, kappa=0.5)
     assert 0.4 < spread["met"] < 0.6 and spread["faces"] == {"3": spread["met"]}

@@ -434,9 +434,9 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
         all_met &= s["status"] == "ok"
     assert info["met"] == (6 if all_met else info["met"]) and 0 <= info["met"] <= 6
     # the check on 200 setups of other draws, recomputed
-    from vpp.planning.expected import setups_met
+    from vpp.planning.expected import holdout_setups
 
-    again = setups_met(probs, cands, [int(round(q.exposure_us)) for q in p.poses], box.face_ids, box.areas,
+    again = holdout_setups(probs, cands, [int(round(q.exposure_us)) for q in p.poses], box.face_ids, box.areas,
                        {1: 0.3, 3: 0.05}, sample, 1_000_003, 200, 0.8, 0.5)
     assert info["holdout"] == again and 0.0 <= again["met"] <= min(again["faces"].values())
     monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8}}))

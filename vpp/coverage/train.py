@@ -9,7 +9,8 @@ checkpoint of the best epoch. The loss is weighted by inverse class frequency (`
 and averaged per configuration, as in the paper's Tables 3 and 4. The checkpoint also carries the
 map from the network's covered probability to the covered share on the validation scans
 (:func:`calibrate_probabilities`), which the planner's expected coverage uses, and the spread of
-a face's coverage over setups (:func:`fit_setup_spread`), which its quantile objective uses.
+a face's coverage over setups (:func:`fit_setup_spread`; κ, :func:`fit_setup_sharing`, needs scans
+of one setup: ``vpp calibrate --one-setup``), which its sampled-setups objective uses.
 """
 
 from __future__ import annotations
@@ -206,7 +207,7 @@ def face_pairs(probabilities: list[np.ndarray], samples, calibration: dict | Non
 
 def _quantile_shares(pairs, rho: float, levels) -> np.ndarray:
     """(len(levels), len(pairs)): each face's covered share at each quantile of its setup
-    (:func:`vpp.planning.expected.setup_quantile`, area-weighted over its triangles)."""
+    (:func:`vpp.planning.expected.conditional` at z = Φ⁻¹(L), area-weighted over its triangles)."""
     from vpp.planning.expected import conditional
 
     from scipy.special import ndtri

@@ -57,7 +57,7 @@ face's latents (z stratified over the S, η and ε hashed) and makes each setup 
 its own groups: the exact set cover then meets every face's requirement in each of the S sampled
 setups, as ``--robust`` meets it in each of K what-if scans, without a scan. A plan met in S
 setups misses a new one with probability about 1/(S + 1) per face, and more, since the set cover
-picks the plan that just meets those S: :func:`setups_met` checks it on setups of other draws.
+picks the plan that just meets those S: :func:`holdout_setups` checks it on setups of other draws.
 ρ and κ are fitted on scans (:func:`vpp.coverage.train.fit_setup_spread`, ρ at most 0.95, which
 the twin's scans reach; κ from scans of one setup, :func:`vpp.coverage.train.fit_setup_sharing`).
 """
@@ -80,7 +80,7 @@ UNIONS = ("independent", "comonotone")
 SETUPS = 10
 #: Triangles of a face that stand for it in each sampled setup (S blocks of them).
 SETUP_PER_FACE = 100
-#: Setups of other draws on which a plan is checked (:func:`setups_met`): its estimate of its
+#: Setups of other draws on which a plan is checked (:func:`holdout_setups`): its estimate of its
 #: first-time-right rate from setups it was not made with.
 HOLDOUT_SETUPS = 200
 
@@ -179,6 +179,17 @@ def _sampled(P, areas, groups, triangles, seed: int, per_face):
     return P, np.asarray(areas, float), groups, tri_all
 
 
+def _blocks(P: sp.csr_matrix, hits: np.ndarray) -> sp.csr_matrix:
+    """The boolean blocks of ``P``'s sparsity pattern, one per row of ``hits`` ((S, nnz): which
+    of its non-zeros are covered in that scenario or setup), side by side."""
+    blocks = []
+    for h in hits:
+        B = sp.csr_matrix((h, P.indices.copy(), P.indptr.copy()), shape=P.shape)
+        B.eliminate_zeros()
+        blocks.append(B)
+    return sp.hstack(blocks, format="csr") if blocks else sp.csr_matrix((P.shape[0], 0), dtype=bool)
+
+
 def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: str = "independent",
              scenarios: int = SCENARIOS, triangles: np.ndarray | None = None, per_face: int | None = PER_FACE):
     """The set-cover instance of expected coverage from ``P`` (n_candidates, n_columns) uint8
@@ -193,12 +204,7 @@ def instance(P: sp.spmatrix, areas: np.ndarray, groups, seed: int = 0, union: st
     n = P.shape[1]
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
     hits = scenario_hits(P.data, rows, tri_all[P.indices], seed, union, scenarios)
-    blocks = []
-    for s in range(scenarios):
-        B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
-        B.eliminate_zeros()
-        blocks.append(B)
-    A = sp.hstack(blocks, format="csr") if blocks else sp.csr_matrix((P.shape[0], 0), dtype=bool)
+    A = _blocks(P, hits)
     areas_s = np.tile(np.asarray(areas, float) / scenarios, scenarios)
     groups_s = [(np.concatenate([idx + s * n for s in range(scenarios)]), r) for idx, r in groups]
     return A, areas_s, groups_s
@@ -267,12 +273,7 @@ def setup_instance(P: sp.spmatrix, areas: np.ndarray, groups, levels: np.ndarray
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
     hits = setup_hits(P.data, rows, tri_all[P.indices], key[P.indices], np.asarray(levels, np.int64)[rows],
                       seed, setups, rho, kappa)
-    blocks = []
-    for s in range(setups):
-        B = sp.csr_matrix((hits[s], P.indices.copy(), P.indptr.copy()), shape=P.shape)
-        B.eliminate_zeros()
-        blocks.append(B)
-    A = sp.hstack(blocks, format="csr")
+    A = _blocks(P, hits)
     return A, np.tile(areas, setups), [(idx + s * n, r) for s in range(setups) for idx, r in groups]
 
 
@@ -291,7 +292,7 @@ def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels
     return covered
 
 
-def setups_met(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
+def holdout_setups(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
                areas: np.ndarray, requirements: dict, within: np.ndarray, seed: int, setups: int = HOLDOUT_SETUPS,
                rho: float = 0.0, kappa: float = 0.0) -> dict:
     """A plan's scans (their (T,) probabilities, candidate keys and exposure levels) checked in

@@ -344,20 +344,17 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             poses = refined
         else:
             say("refinement lost a face requirement: kept the unrefined poses")
+    # the learned model's calibrated probabilities of the final poses: for the report and the
+    # check on setups of other draws
+    probs = (pose_probabilities(part, scanner, poses, predictor) if graded and predictor is not None else None)
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,
-                                 expected=expected, setups=setups, within=sample)
+                                 expected=expected, setups=setups, within=sample, probabilities=probs)
     if setups and poses and predictor is not None:
         # the plan checked on setups of other draws: its first-time-right estimate under the model
-        from vpp.planning.expected import HOLDOUT_SETUPS, setups_met
-        from vpp.coverage.visibility import visible as _visible
-        from vpp.simulation.config import ScanConfig as _Config
+        from vpp.planning.expected import HOLDOUT_SETUPS, holdout_setups
 
-        probs = []
-        for q in poses:
-            cfg = _Config(q.T_part_scanner, q.exposure_us)
-            probs.append(predictor.expected(part, scanner, cfg, [q.exposure_us], visible=_visible(part, scanner, cfg))[0])
-        solver["learned_setups"]["holdout"] = setups_met(
+        solver["learned_setups"]["holdout"] = holdout_setups(
             probs, [q.candidate for q in poses], [int(round(q.exposure_us)) for q in poses], part.face_ids, part.areas,
             req, sample, seed + 1_000_003, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
         say(f"sampled setups: the plan meets every face in {solver['learned_setups']['holdout']['met']:.0%} of "
@@ -551,17 +548,31 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
     return {"faces": faces, "setups_met": int(met.sum()), "setups_met_share": float(met.mean()) if len(met) else None}
 
 
+def pose_probabilities(part: Part, scanner: Scanner, poses: list[PlannedPose], predictor) -> list[np.ndarray]:
+    """Each pose's (T,) calibrated covered probabilities by the learned ``predictor`` (0 where not
+    theoretically visible)."""
+    from vpp.coverage.visibility import visible
+    from vpp.simulation.config import ScanConfig
+
+    out = []
+    for p in poses:
+        cfg = ScanConfig(p.T_part_scanner, p.exposure_us)
+        out.append(predictor.expected(part, scanner, cfg, [p.exposure_us], visible=visible(part, scanner, cfg))[0])
+    return out
+
+
 def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], seed: int = 0, scale: float = SIMULATED_SCALE,
                        predictor: Callable | None = None, models=("fov", "simulated"), terms=(),
                        expected: dict | None = None, setups: dict | None = None,
-                       within: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                       within: np.ndarray | None = None, probabilities: list | None = None) -> dict[str, np.ndarray]:
     """Model → (T,) bool union over the poses of the triangles each model predicts covered; with
     ``expected`` (``{"seed": …, "union": …}``), ``learned`` is instead the (T,) float expected
     covered share over the scenarios of :mod:`vpp.planning.expected`, as the set cover counts it
     (each pose's draws are its ``candidate``'s); with ``setups`` (``{"seed", "setups", "rho",
     "kappa"}``) each face's triangles covered in the sampled setup where the face gets least (its
     share over the triangles of ``within``, the sample that stands for it), as the set cover
-    requires it of every setup."""
+    requires it of every setup. ``probabilities``: the poses' calibrated probabilities
+    (:func:`pose_probabilities`), when already known."""
     from vpp.planning.expected import setup_covered, union_share
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
@@ -578,10 +589,13 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
             out["fov"] |= vis
         if "simulated" in out:
             out["simulated"] |= covered_triangles(part, cfg.to_part(vs.scan(part, cfg).points), mask=vis)
-        if "learned" in out and predictor is not None and (expected or setups):
-            probs.append(predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0])
-        elif "learned" in out and predictor is not None:
-            out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
+        if "learned" in out and predictor is not None:
+            if not (expected or setups):
+                out["learned"] |= np.asarray(predictor(part, scanner, cfg), bool) & vis
+            elif probabilities is None:
+                probs.append(predictor.expected(part, scanner, cfg, [p.exposure_us], visible=vis)[0])
+    if probabilities is not None:
+        probs = list(probabilities)
     if "learned" in out and predictor is not None and expected:
         out["learned"] = (union_share(probs, [p.candidate for p in poses], **expected) if poses
                           else np.zeros(part.n_triangles))
