@@ -292,6 +292,22 @@ def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels
     return covered
 
 
+def face_setup_shares(covered: np.ndarray, faces: np.ndarray, areas: np.ndarray, within=None,
+                      which=None) -> dict:
+    """{face: (S,) its covered share in each setup} from ``covered`` ((S, T) bool,
+    :func:`setup_covered`), each face's share over its triangles in ``within`` (default all) by
+    area; ``which``: those faces (default every face of ``faces``), a face with no triangle in
+    ``within`` left out."""
+    faces = np.asarray(faces)
+    within = np.ones(len(faces), bool) if within is None else np.asarray(within, bool)
+    out = {}
+    for f in (np.unique(faces) if which is None else which):
+        m = (faces == f) & within
+        if m.any() and areas[m].sum() > 0:
+            out[int(f)] = covered[:, m] @ areas[m] / areas[m].sum()
+    return out
+
+
 def holdout_setups(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
                areas: np.ndarray, requirements: dict, within: np.ndarray, seed: int, setups: int = HOLDOUT_SETUPS,
                rho: float = 0.0, kappa: float = 0.0) -> dict:
@@ -303,14 +319,11 @@ def holdout_setups(probabilities: list[np.ndarray], candidates: list[int], level
     within = np.asarray(within, bool)
     cov = setup_covered([np.asarray(p, float) * within for p in probabilities], candidates, levels, faces, seed,
                         setups, rho, kappa)
+    shares = face_setup_shares(cov, faces, areas, within, sorted(requirements))
     ok = np.ones(setups, bool)
     per = {}
-    for f, r in sorted(requirements.items()):
-        m = (np.asarray(faces) == f) & within
-        if not m.any():
-            continue
-        share = cov[:, m] @ areas[m] / areas[m].sum()
-        met = share + 1e-9 >= r
+    for f, share in shares.items():
+        met = share + 1e-9 >= requirements[f]
         per[str(f)] = float(met.mean())
         ok &= met
     return {"setups": int(setups), "seed": int(seed), "met": float(ok.mean()), "faces": per}

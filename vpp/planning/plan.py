@@ -333,7 +333,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
         refined = refine_poses(part, scanner, poses, roi_mask, coverage, scale=scale, seed=seed,
                                predictor=predictor, robot=robot, progress=say, terms=terms,
-                               expected=expected or ({"seed": seed, "union": "independent"} if setups else None))
+                               expected=graded is not None)
         kw = dict(seed=seed, scale=scale, predictor=predictor, models=(coverage,), terms=terms, expected=expected,
                   setups=setups, within=sample)
         before = predicted_coverage(part, scanner, poses, **kw)[coverage]
@@ -573,7 +573,7 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
     share over the triangles of ``within``, the sample that stands for it), as the set cover
     requires it of every setup. ``probabilities``: the poses' calibrated probabilities
     (:func:`pose_probabilities`), when already known."""
-    from vpp.planning.expected import setup_covered, union_share
+    from vpp.planning.expected import face_setup_shares, setup_covered, union_share
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig
@@ -603,10 +603,9 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
         cov = setup_covered(probs, [p.candidate for p in poses], [int(round(p.exposure_us)) for p in poses],
                             part.face_ids, **setups)
         worst = np.zeros(part.n_triangles, bool)
-        w = part.areas if within is None else part.areas * within
-        for f in np.unique(part.face_ids):
+        shares = face_setup_shares(cov, part.face_ids, part.areas, within)
+        for f in np.unique(part.face_ids):      # a face outside ``within``: its first setup
             m = part.face_ids == f
-            share = cov[:, m] @ w[m] / max(float(w[m].sum()), 1e-300)
-            worst[m] = cov[int(np.argmin(share)), m]
+            worst[m] = cov[int(np.argmin(shares[f])) if f in shares else 0, m]
         out["learned"] = worst
     return out

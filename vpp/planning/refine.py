@@ -37,7 +37,7 @@ def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
 def refine_poses(part: Part, scanner: Scanner, poses: list[PlannedPose], roi_mask: np.ndarray, model: str,
                  scale: float = 0.2, seed: int = 0, predictor: Callable | None = None, robot=None,
                  max_eval: int = 12, margin_mm: float = 1.0, progress: Callable[[str], None] | None = None,
-                 terms=(), expected=False) -> list[PlannedPose]:
+                 terms=(), expected: bool = False) -> list[PlannedPose]:
     """Refined copies of ``poses`` (see the module docstring); ``expected``: the learned model's
     expected covered area (its calibrated probabilities, :mod:`vpp.planning.expected`) instead of
     its thresholded one."""
