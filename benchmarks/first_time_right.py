@@ -207,6 +207,11 @@ def main() -> None:
                  # the plan's own estimate of its FTR (leave one what-if setup out)
                  "ftr_estimate": (p.solver.get("robust", {}).get("leave_one_out") or {}).get("share"),
                  "ftr_holdout": (p.solver.get("robust", {}).get("holdout") or {}).get("share"),
+                 # the plan's own objective (a plan.json passed in keeps its own, whatever the flags say)
+                 "learned_objective": p.solver.get("learned_objective"),
+                 "learned_setups": (p.solver.get("learned_setups") or {}).get("setups"),
+                 # its estimate under the model's setup spread (--learned-objective setups)
+                 "ftr_setups_holdout": ((p.solver.get("learned_setups") or {}).get("holdout") or {}).get("met"),
                  "robust_margin": p.solver.get("robust", {}).get("margin"), "shortlist": args.shortlist if robust else None,
                  "solver": {key: p.solver.get(key) for key in ("status", "objective", "bound", "gap", "candidates")},
                  # per face: required, and the twin's achieved coverage over the draws (min, mean)

@@ -395,7 +395,7 @@ def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
              learned_objective="mean")
 
 
-def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeypatch):
+def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeypatch, tmp_path):
     """learned_objective="setups": the plan's reported learned coverage of each face is its
     coverage in the sampled setup where it gets least (setup_covered of the poses, recomputed
     here), below its expected share; every spec the plan calls ok is met in every setup; the
@@ -439,7 +439,54 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
     again = holdout_setups(probs, cands, [int(round(q.exposure_us)) for q in p.poses], box.face_ids, box.areas,
                        {1: 0.3, 3: 0.05}, sample, 1_000_003, 200, 0.8, 0.5)
     assert info["holdout"] == again and 0.0 <= again["met"] <= min(again["faces"].values())
+    # the price of each pose: for 1..n−1 scans the plan that meets every face in the most sampled
+    # setups, never fewer setups with more poses; --max-poses 1 keeps a plan meeting at least as many
+    trade = info["tradeoff"]
+    assert len(p.poses) > 1 and [t["scans"] for t in trade] == list(range(1, len(trade) + 1))
+    mets = [t["setups_met"] for t in trade]
+    assert mets == sorted(mets) and mets[-1] <= 6 and all(0.0 <= t["holdout"] <= 1.0 for t in trade)
+    one = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+               learned_objective="setups", learned_setups=6, max_poses=1)
+    assert len(one.poses) == 1 and one.solver["learned_setups"]["met"] >= trade[0]["setups_met"]
+    # the report says the plan's estimate and shows the trade-off, one row per pose count
+    from vpp.planning.report import write_report
+
+    write_report(tmp_path, box, Scanner.preset(), p, np.isin(box.face_ids, [1, 3]))
+    page = (tmp_path / "report.html").read_text()
+    assert f"in {info['holdout']['met']:.0%} of 200 setups it was not made with" in page
+    table = page.split("Fewer poses")[1].split("</table>")[0]
+    assert table.count("<tr>") == len(trade) + 2 and f"{trade[-1]['holdout']:.0%}</td>" in table
     monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8}}))
     with pytest.raises(ValueError, match="vpp calibrate"):
         plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
              learned_objective="setups")
+
+
+def test_setups_tradeoff_checks_plans_from_the_matrix_as_a_plan_is_checked(box):
+    """The trade-off's plans (fewer poses than the optimum) are checked on the hold-out setups
+    from the coverage matrix's probabilities: the same figure as the plan's own check, which
+    predicts its poses afresh (pose_probabilities)."""
+    from vpp.coverage.predict import load_predictor
+    from vpp.planning.candidates import generate_candidates
+    from vpp.planning.expected import holdout_setups, sampled_mask
+    from vpp.planning.matrix import coverage_matrix
+    from vpp.planning.plan import _setups_tradeoff
+    from vpp.simulation.config import ScanConfig
+
+    scanner, pred = Scanner.preset(), load_predictor()
+    roi_mask = np.isin(box.face_ids, [1, 3])
+    cands = generate_candidates(box, scanner, roi_mask, **dict(OPTS, exposures_us=(1000.0, 4000.0)))
+    P = coverage_matrix(box, scanner, cands, roi_mask, "learned", predictor=pred, probabilities=True)
+    sample = sampled_mask(box.face_ids, roi_mask, seed=0, per_face=100)
+    req = {1: 0.3, 3: 0.05}
+    plans = [([0], 2), ([1, len(cands) - 1], 3), ([2, 3, 5], 6)]
+    spread = {"rho": 0.8, "kappa": 0.5, "setups": 6}
+    got = _setups_tradeoff(box, cands, P, np.flatnonzero(roi_mask), plans, req, sample, 7, spread)
+    for (scans, met), t in zip(plans, got):
+        probs = [pred.expected(box, scanner, ScanConfig(cands[c].T_part_scanner, cands[c].exposure_us),
+                               [cands[c].exposure_us])[0] for c in scans]
+        ref = holdout_setups(probs, scans, [int(round(cands[c].exposure_us)) for c in scans], box.face_ids,
+                             box.areas, req, sample, 7, 200, 0.8, 0.5)
+        assert (t["holdout"], t["scans"], t["setups_met"]) == (ref["met"], len(scans), met)
+        assert t["poses"] == len({cands[c].view for c in scans})
+    assert any(0.0 < t["holdout"] < 1.0 for t in got)       # a figure that could be wrong

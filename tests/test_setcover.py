@@ -460,3 +460,54 @@ def test_one_set_per_robot_pose_keeps_the_exposure_cap():
     res = solve(A2, np.ones(6), groups, cost=cost, exclusive=np.zeros(len(members), np.int64))
     assert not res.feasible and res.status == "infeasible"
     assert brute_force(A2, np.ones(6), groups, exclusive=np.zeros(len(members), np.int64)) is None
+
+
+def _blocks_met(A, areas, groups, chosen, blocks, unmet):
+    """Blocks (equal runs of ``groups``) in which ``chosen`` meets every group not in ``unmet``."""
+    cov = group_coverage(A, areas, groups, chosen)
+    per = len(groups) // blocks
+    return sum(all(cov[g] >= groups[g][1] - 1e-9 for g in range(b * per, (b + 1) * per) if g not in unmet)
+               for b in range(blocks))
+
+
+def test_most_blocks_equals_brute_force_when_the_beam_holds_every_plan(rng):
+    """A beam as wide as the number of plans of any size makes the search exhaustive: for each
+    size, the most blocks met equals brute force over all subsets (and over one candidate per
+    label under ``exclusive``); the plans are of that size and meet what they claim; a narrow beam
+    never claims more than brute force."""
+    import itertools
+
+    from vpp.planning.setcover import most_blocks
+
+    tried = 0
+    for trial in range(25):
+        n_c = int(rng.integers(4, 8))
+        blocks = int(rng.integers(2, 5))
+        A, areas, base = random_instance(rng, n_c=n_c, n_t=30)
+        # blocks: the same groups over independent columns of one wide matrix (a scenario each)
+        A = np.hstack([A] + [rng.random(A.shape) < 0.45 for _ in range(blocks - 1)])
+        areas = np.tile(areas, blocks)
+        groups = [(idx + b * 30, r) for b in range(blocks) for idx, r in base]
+        labels = np.arange(n_c) // 2 if trial % 2 else None
+        unmet = solve(A, areas, groups).unmet
+        wide = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=10_000)
+        narrow = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=2)
+        for size, (chosen, met) in enumerate(wide, 1):
+            subsets = [s for s in itertools.combinations(range(n_c), size)
+                       if labels is None or len(set(labels[list(s)])) == size]
+            best = max(_blocks_met(A, areas, groups, s, blocks, unmet) for s in subsets)
+            assert len(chosen) == size and met == best == _blocks_met(A, areas, groups, chosen, blocks, unmet), trial
+            if size <= len(narrow):
+                assert narrow[size - 1][1] <= best, trial
+            tried += 1
+        # it stops at the first size that meets every block, or when no candidate is left
+        assert wide[-1][1] == blocks or len(wide) == (n_c if labels is None else len(set(labels))), trial
+    assert tried >= 50
+
+
+def test_most_blocks_refuses_unequal_blocks():
+    from vpp.planning.setcover import most_blocks
+
+    A = np.ones((2, 3), bool)
+    with pytest.raises(ValueError, match="equal blocks"):
+        most_blocks(A, np.ones(3), [(np.array([0]), 0.5)] * 3, 2, 2)

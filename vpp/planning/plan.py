@@ -231,6 +231,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             A, areas_A, groups_A = instance(A, areas, groups, triangles=roi_idx, **expected)
         elif setups:
             # one block per sampled setup, each face's requirement in each (module expected)
+            P_learned = A
             A, areas_A, groups_A = setup_instance(A, areas, groups, [int(round(c.exposure_us)) for c in cands],
                                                   setups["rho"], setups["kappa"], seed, setups["setups"],
                                                   triangles=roi_idx, faces=group_faces, per_face=SETUP_PER_FACE)
@@ -266,6 +267,18 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
                     time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
         chosen = list(res.chosen)
+        blocks = len(groups_opt) // max(1, len(groups))      # setups (sampled or what-if) in the cover
+        tradeoff, tradeoff_scans = None, []
+        if blocks > 1 and len(chosen) > 1 and (setups or (max_poses is not None and len(chosen) > max_poses)):
+            # fewer poses than the optimum: for each count, the plan that meets every face in the
+            # most setups (a beam search), the price of a pose in first-time-right
+            from vpp.planning.setcover import most_blocks
+
+            sizes = len(chosen) - 1 if max_poses is None else min(len(chosen) - 1, max_poses)
+            tradeoff = most_blocks(A_opt, areas_opt, groups_opt, blocks, sizes, cost=cost_opt, search=search,
+                                   exclusive=exclusive, redundancy=redundancy)
+            # each as its scans (candidate indices) and the sampled setups it meets
+            tradeoff_scans = [([i for j in sel for i in members[j]], met) for sel, met in tradeoff]
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
             # (greedy on the optimum's own poses), in their scanning order; under --robust, first
@@ -281,7 +294,14 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             for _ in range(max_poses):
                 keep.append(max((j for j in chosen if j not in keep), key=lambda j: score(keep + [j])))
             say(f"the optimum needs {len(chosen)} poses; keeping {max_poses} (--max-poses)")
-            chosen = [j for j in chosen if j in keep]
+            if tradeoff and len(tradeoff[-1][0]) == max_poses and score(tradeoff[-1][0]) > score(keep):
+                # the beam's plan of that size meets more setups than any of the optimum's poses
+                from vpp.planning.setcover import scan_order
+
+                say(f"keeping instead the {max_poses} poses that meet every face in the most setups")
+                chosen = scan_order(tradeoff[-1][0], positions[[m[0] for m in members]])
+            else:
+                chosen = [j for j in chosen if j in keep]
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
                   # with N = 1 a view scanned at two exposures is one robot pose (two scans)
@@ -359,6 +379,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             req, sample, seed + 1_000_003, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
         say(f"sampled setups: the plan meets every face in {solver['learned_setups']['holdout']['met']:.0%} of "
             f"{HOLDOUT_SETUPS} setups it was not made with")
+        if tradeoff_scans and max_poses is None:
+            # the price of each pose: the best plans with fewer poses, checked on the same setups
+            # (their probabilities from the coverage matrix, as the set cover counted them)
+            solver["learned_setups"]["tradeoff"] = _setups_tradeoff(
+                part, cands, P_learned, roi_idx, tradeoff_scans, req, sample, seed + 1_000_003, setups)
+            say("fewer poses: " + ", ".join(
+                f"{t['poses']} meet {t['holdout']:.0%}" for t in solver["learned_setups"]["tradeoff"]))
     unmet_faces = {group_faces[g] for g in unmet_groups}
     # what the poses the robot cannot reach would have seen of those faces: the likely cause
     beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
@@ -546,6 +573,29 @@ def _robust_report(A, areas, groups, chosen, unmet, n_base, group_faces, redunda
                          "setups_unreachable": [int(u // n_base) - 1 for u in unmet if u >= n_base and u % n_base == g]}
     # the plan's own estimate of its first-time-right rate: the share of its setups it meets in full
     return {"faces": faces, "setups_met": int(met.sum()), "setups_met_share": float(met.mean()) if len(met) else None}
+
+
+def _setups_tradeoff(part: Part, cands: list, P, roi_idx: np.ndarray, plans, req: dict,
+                     within: np.ndarray, seed: int, setups: dict) -> list[dict]:
+    """Each plan of ``plans`` (``(candidate indices, sampled setups met)``, from
+    :func:`vpp.planning.setcover.most_blocks`) checked on the hold-out setups of ``seed``: robot
+    poses, scans, sampled setups met of ``setups["setups"]``, and the share of the hold-out setups
+    in which it meets every face (its first-time-right estimate under the model). ``P``: the
+    (n_candidates, n_roi) uint8 calibrated probabilities of the coverage matrix."""
+    from vpp.planning.expected import HOLDOUT_SETUPS, RESOLUTION, holdout_setups
+
+    out = []
+    for scans, met in plans:
+        probs = []
+        for c in scans:
+            p = np.zeros(part.n_triangles)
+            p[roi_idx] = P[int(c)].toarray().ravel() / RESOLUTION
+            probs.append(p)
+        h = holdout_setups(probs, list(scans), [int(round(cands[c].exposure_us)) for c in scans], part.face_ids,
+                           part.areas, req, within, seed, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
+        out.append({"poses": len({cands[c].view for c in scans}), "scans": len(scans), "setups_met": int(met),
+                    "holdout": h["met"]})
+    return out
 
 
 def pose_probabilities(part: Part, scanner: Scanner, poses: list[PlannedPose], predictor) -> list[np.ndarray]:

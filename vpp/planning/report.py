@@ -152,6 +152,26 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     if held:
         robust_line += (f" On {held['setups']} what-if setup{'s' if held['setups'] != 1 else ''} it was not made with, the plan meets every "
                         f"requirement in {held['met']} ({held['share']:.0%}).")
+    sampled = solver.get("learned_setups") or {}
+    if sampled.get("holdout"):
+        robust_line += (f" Under the learned model's setup spread the plan meets every face in {sampled['met']} of "
+                        f"{sampled['setups']} sampled setups, and in {sampled['holdout']['met']:.0%} of "
+                        f"{sampled['holdout']['setups']} setups it was not made with: its first-time-right estimate.")
+    tradeoff_html = ""
+    if sampled.get("tradeoff"):
+        # the price of each pose: the best plans with fewer, on the same hold-out setups
+        rows_t = [(t["poses"], t["scans"], f"{t['setups_met']} of {sampled['setups']}", t["holdout"])
+                  for t in sampled["tradeoff"]]
+        rows_t.append((plan.robot_poses, len(plan.poses), f"{sampled['met']} of {sampled['setups']} (this plan)",
+                       sampled["holdout"]["met"]))
+        tradeoff_html = ("<h2>Fewer poses: first time right estimated under the model</h2>"
+                         "<p>For each pose count, the plan that meets every face in the most sampled setups "
+                         "(<code>--max-poses N</code> gives it), checked on the same setups as this plan.</p>"
+                         "<table><tr><th>robot poses</th><th>scans</th><th>sampled setups met</th>"
+                         "<th>estimated first time right</th></tr>" + "".join(
+                             f"<tr><td>{n}</td><td>{m}</td><td>{e(met)}</td><td><span style='display:inline-block;"
+                             f"width:{160 * h:.0f}px;height:10px;background:#3a7'></span> {h:.0%}</td></tr>"
+                             for n, m, met, h in rows_t) + "</table>")
     setups_line = ""
     if setups:
         setups_line = (f" The part is fixtured {len(setups)} times: " + "; ".join(
@@ -180,6 +200,7 @@ Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_l
 <h2>Specifications</h2>
 <table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th>{robust_th}<th>status</th></tr>
 {''.join(rows)}</table>
+{tradeoff_html}
 <h2>Poses (scanning order)</h2>
 <table><tr><th>#</th>{'<th>setup</th>' if setups else ''}<th>position (mm)</th><th>viewing axis</th><th>exposure (µs)</th><th>joints (°)</th></tr>
 {''.join(pose_rows)}</table>

@@ -74,6 +74,13 @@ exposures (:func:`vpp.planning.matrix.exposure_sets`), a plan may take at most o
 more exposures than a set holds. The greedy, the local searches, the core and the whole ILP
 all keep it; rows that repeat another's are merged only within one pose.
 
+**Fewer poses than the optimum** (:func:`most_blocks`). A cover over scenarios (what-if or
+sampled setups, the groups repeated block after block) asks every requirement in every block; with
+a pose budget below its optimum, the question becomes which plan of that size meets every
+requirement in the most blocks. A beam search answers it for each size, exhaustively when the beam
+holds every plan, so the planner can show what each pose buys and ``--max-poses`` can keep the
+best plan of its size rather than a subset of the optimum's poses.
+
 **Infeasible requirements.** Before solving, each group is checked against the union of *all*
 candidates; a group that even all candidates together cannot satisfy is listed in ``unmet`` and
 left out of the optimisation (its faces still count wherever other groups use them), so the rest
@@ -658,6 +665,84 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np
                 chosen = rest + [int(alt)]
                 break
     return chosen
+
+
+# --- fewer poses than the optimum: the most blocks met ---------------------------------------
+
+#: States kept per plan size by :func:`most_blocks`. Measured on the stair's sampled-setups
+#: instance (40 setups, 155 robot poses of four exposures, 45k elements): widths 30 and 100 find
+#: the same counts, 5 s for sizes 1–6.
+BEAM = 30
+
+
+def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=None, exclusive=None,
+                redundancy: int = 1, beam: int = BEAM) -> list[tuple[list[int], int]]:
+    """For each plan size k = 1..``max_size``, a plan of k candidates that meets every
+    requirement in as many *blocks* as it can: the trade-off between poses and first-time-right
+    of a set cover over scenarios (the what-if setups of :mod:`vpp.planning.robust`, the sampled
+    setups of :mod:`vpp.planning.expected`), whose ``groups`` are ``blocks`` equal runs, block
+    after block. A block is met when each of its groups that the set cover would count (required,
+    and satisfiable by all candidates together) reaches its requirement.
+
+    Beam search: the ``beam`` best plans of each size are each extended by every candidate they
+    can take (one per label of ``exclusive``; only ``search`` candidates when given), the best
+    ``beam`` distinct plans of the next size kept. Plans rank by blocks met, then by the summed
+    shortfall of every counted group relative to its requirement, then by ``cost``, then by the
+    candidates' indices. With ``beam`` at least the number of plans of every size it is exhaustive
+    (the tests check it against brute force); narrower, a heuristic whose answer is a lower bound
+    on what the best plan of that size meets.
+
+    Returns one ``(chosen, blocks_met)`` per size, chosen ascending; it stops early at the first
+    size that meets every block (or when no candidate can be added).
+    """
+    A, areas, groups, cost = _check(A, areas, groups, cost)
+    if blocks < 1 or len(groups) % blocks:
+        raise ValueError(f"most_blocks: {len(groups)} groups do not make {blocks} equal blocks")
+    model = _reduce(A, areas, groups, True, redundancy)
+    n_c = A.shape[0]
+    pool = np.arange(n_c) if search is None else np.flatnonzero(np.asarray(search, bool))
+    labels = None if exclusive is None else np.asarray(exclusive, np.int64)
+    tie = np.zeros(n_c) if cost is None else np.asarray(cost, float) / (float(np.max(cost)) + 1.0) * 1e-6
+    rows = model.B.tocsr()
+    B = rows[pool].astype(float)                               # (n_pool, n_e)
+    Wt = model.W.T.tocsr()                                     # (n_e, n_g)
+    req = np.where(model.active, model.required, 0.0)
+    scale = np.where(model.active, 1.0 / np.maximum(model.required, 1e-300), 0.0)
+    n_g = len(groups)
+    per = n_g // blocks
+
+    def rank(got):                                             # (n, n_g) mm² → (n,) higher is better
+        ok = (got >= req[None, :]) | ~model.active[None, :]
+        met = ok.reshape(len(got), blocks, per).all(axis=2).sum(axis=1)
+        short = (np.maximum(req[None, :] - got, 0.0) * scale[None, :]).sum(axis=1)
+        return met, met * (n_g + 1.0) - short
+
+    states = [((), np.zeros(model.B.shape[1], np.int64))]
+    out: list[tuple[list[int], int]] = []
+    for _ in range(int(max_size)):
+        children: dict[tuple, tuple] = {}
+        for chosen, count in states:
+            # each candidate's gain: the elements it completes (one pose short of their k_e)
+            short = (count == model.need - 1).astype(float)
+            gain = np.asarray((B @ sp.diags(short) @ Wt).todense())
+            got = (Wt.T @ (count >= model.need).astype(float))[None, :] + gain   # (n_pool, n_g)
+            met, score = rank(got)
+            taken = _taken(labels, chosen)
+            ok = np.array([j not in chosen and not (labels is not None and labels[j] in taken) for j in pool])
+            for k in np.flatnonzero(ok)[np.argsort(-(score[ok] - tie[pool[ok]]), kind="stable")][:beam]:
+                key = tuple(sorted(chosen + (int(pool[k]),)))
+                if key not in children:
+                    c2 = count.copy()
+                    c2[rows[int(pool[k])].indices] += 1
+                    children[key] = (float(score[k] - tie[pool[k]]), int(met[k]), c2)
+        if not children:
+            break
+        best = sorted(children.items(), key=lambda kv: (-kv[1][0], kv[0]))[:beam]
+        states = [(key, v[2]) for key, v in best]
+        out.append((list(best[0][0]), best[0][1][1]))
+        if out[-1][1] == blocks:
+            break
+    return out
 
 
 # --- reference --------------------------------------------------------------------------------
