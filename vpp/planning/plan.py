@@ -16,7 +16,12 @@
    one set per pose, ``exclusive`` in the set cover), and what is minimised is the number of
    robot poses; with N = 1 it is the number of scans (a view may still be scanned at two of its
    exposures, two scans from one robot pose); the scans of one pose follow each other in
-   ``poses``, same ``T_part_scanner``, ascending exposure;
+   ``poses``, same ``T_part_scanner``, ascending exposure; over several setups (what-if, or
+   the learned model's sampled setups) a pose budget below the optimum (``max_poses``) keeps the
+   plan of that size that meets every face in the most setups
+   (:func:`vpp.planning.setcover.most_blocks`), and a sampled-setups plan reports that plan for
+   every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``;
+   these plans take every exposure of their poses, up to N);
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
    model with a robustness margin to ±1 mm pose error (:mod:`vpp.planning.refine`);
 6. the predicted per-face coverage of the final poses under every available model, and a status
