@@ -227,6 +227,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     positions = np.array([c.T_part_scanner[:3, 3] for c in cands]) if cands else np.empty((0, 3))
     cost = np.array([1e-3 * np.log(c.exposure_us) for c in cands]) if cands else None
     robust_info = None
+    tradeoff_scans: list = []        # fewer poses than the optimum: (scans, sampled setups met) per size
     if A is not None and A.shape[0]:
         areas = part.areas[roi_idx]
         rows = np.arange(A.shape[0])
@@ -273,7 +274,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                     time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
         chosen = list(res.chosen)
         blocks = len(groups_opt) // max(1, len(groups))      # setups (sampled or what-if) in the cover
-        tradeoff, tradeoff_scans = None, []
+        tradeoff = None
         if blocks > 1 and len(chosen) > 1 and (setups or (max_poses is not None and len(chosen) > max_poses)):
             # fewer poses than the optimum: for each count, the plan that meets every face in the
             # most setups (a beam search), the price of a pose in first-time-right
