@@ -232,6 +232,10 @@ def test_cli_robust_plan_without_its_leave_one_out_estimate(box, tmp_path):
 
 
 def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
+    """--max-poses below the optimum keeps the plan of that size that meets every requirement in
+    the most setups (base and what-if; then the most requirements, then coverage): never worse
+    than the best of the optimum's own poses, and here better, from a pose the optimum did not
+    take (the beam of setcover.most_blocks); its setups met recomputed from the scans."""
     scanner = Scanner.preset()
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.6},
                                {"name": "ends", "type": "parallelism", "faces": [3, 4], "required_coverage": 0.2}]},
@@ -243,28 +247,29 @@ def test_a_pose_budget_keeps_the_poses_that_meet_the_most_setups_in_full(box):
     assert "leave_one_out" not in cut.solver["robust"]  # the estimate is of the full plan's method
     pool = sorted(q.candidate for q in full.poses)
     kept = sorted(q.candidate for q in cut.poses)
-    assert len(kept) == 1 and set(kept) <= set(pool)
+    assert len(kept) == 1
+    both = sorted(set(pool) | set(kept))
     cands = generate_candidates(box, scanner, roi.mask(box), seed=0, **OPTS)
-    sub = [i for i, c in enumerate(cands) if c.view in {cands[j].view for j in pool}]
-    mats = [M[[sub.index(i) for i in pool]] for M in scenario_matrices(
+    sub = [i for i, c in enumerate(cands) if c.view in {cands[j].view for j in both}]
+    mats = [M[[sub.index(i) for i in both]] for M in scenario_matrices(
         box, scanner, [cands[i] for i in sub], roi.mask(box), full.solver["robust"]["setup_seeds"], scale=0.15)]
     roi_idx = np.flatnonzero(roi.mask(box))
     groups = [(np.flatnonzero(box.face_ids[roi_idx] == f), r) for f, r in ((1, 0.6), (3, 0.2), (4, 0.2))]
 
     from vpp.planning.matrix import coverage_matrix
 
-    blocks = [coverage_matrix(box, scanner, [cands[i] for i in pool], roi.mask(box), "simulated", scale=0.15)] + mats
+    blocks = [coverage_matrix(box, scanner, [cands[i] for i in both], roi.mask(box), "simulated", scale=0.15)] + mats
 
     def score(rows):  # what the budget maximises, in order: blocks met in full, requirements met, coverage
         cov = [group_coverage(M, box.areas[roi_idx], groups, rows) for M in blocks]
         ok = [c >= [r - 1e-9 for _, r in groups] for c in cov]
         return sum(o.all() for o in ok), sum(int(o.sum()) for o in ok), round(float(sum(c.sum() for c in cov)), 9)
 
-    each = [score([k]) for k in range(len(pool))]
+    each = [score([both.index(k)]) for k in pool]
     assert len(set(each)) > 1                     # the choice matters on this instance
-    assert score([pool.index(kept[0])]) == max(each)
+    assert score([both.index(kept[0])]) > max(each) and kept[0] not in pool
     assert cut.solver["robust"]["setups_met"] == sum(
-        all(group_coverage(M, box.areas[roi_idx], groups, [pool.index(i) for i in kept]) >= [r - 1e-9 for _, r in groups])
+        all(group_coverage(M, box.areas[roi_idx], groups, [both.index(i) for i in kept]) >= [r - 1e-9 for _, r in groups])
         for M in mats)
 
 
