@@ -490,3 +490,28 @@ def test_setups_tradeoff_checks_plans_from_the_matrix_as_a_plan_is_checked(box):
         assert (t["holdout"], t["scans"], t["setups_met"]) == (ref["met"], len(scans), met)
         assert t["poses"] == len({cands[c].view for c in scans})
     assert any(0.0 < t["holdout"] < 1.0 for t in got)       # a figure that could be wrong
+
+
+def test_learned_setups_plan_keeps_every_exposure_of_its_poses(box, monkeypatch):
+    """Under sampled setups with several exposures per pose, each robot pose of the plan is
+    scanned at every exposure it offers (up to N): no tie-break trims a pose to fewer (what the
+    other objectives do, and this objective did before, on this very instance), since each
+    exposure is another chance in the setups the plan was not made with. The count of robot poses
+    is the set cover's."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.predict import load_predictor
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
+    opts = dict(OPTS, exposures_us=(250.0, 1000.0, 4000.0))
+    p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+             exposures_per_pose=3, learned_objective="setups", learned_setups=4)
+    per_pose = {}
+    for q in p.poses:
+        per_pose.setdefault(tuple(np.round(np.asarray(q.T_part_scanner)[:3, 3], 6)), []).append(q.exposure_us)
+    assert p.poses and len(per_pose) == p.robot_poses == p.solver["robot_poses"]
+    assert all(sorted(e) == [250.0, 1000.0, 4000.0] for e in per_pose.values())
+

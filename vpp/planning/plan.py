@@ -20,8 +20,9 @@
    the learned model's sampled setups) a pose budget below the optimum (``max_poses``) keeps the
    plan of that size that meets every face in the most setups
    (:func:`vpp.planning.setcover.most_blocks`), and a sampled-setups plan reports that plan for
-   every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``;
-   these plans take every exposure of their poses, up to N);
+   every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``);
+   under sampled setups every pose takes all its exposures, up to N (no tie-break trims it: each
+   exposure is another chance in the setups the plan was not made with);
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
    model with a robustness margin to ±1 mm pose error (:mod:`vpp.planning.refine`);
 6. the predicted per-face coverage of the final poses under every available model, and a status
@@ -270,6 +271,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             # dominated by any larger one containing it: not searched, only swapped to when cheaper
             exclusive = np.array([cands[m[0]].view for m in members], np.int64)
             search = ~dominated_sets(sets, [cands[i] for i in rows], exposures_per_pose, exclusive=True)
+            if setups:
+                # in sampled setups every exposure of a chosen pose is kept (no swap to a smaller
+                # set): an exposure costs no robot motion, and the setups the plan was not made with
+                # each get its chance (κ = 0 between exposures; measured, benchmarks/RESULTS.md)
+                cost_opt = None
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
                     time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
         chosen = list(res.chosen)
