@@ -166,7 +166,8 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
                        sampled["holdout"]["met"]))
         tradeoff_html = ("<h2>Fewer poses: first time right estimated under the model</h2>"
                          "<p>For each pose count, the plan that meets every face in the most sampled setups "
-                         "(<code>--max-poses N</code> gives it), checked on the same setups as this plan.</p>"
+                         "(<code>--max-poses N</code> plans it, or one that meets as many), checked on the same setups "
+                         "as this plan; each pose at all its exposures.</p>"
                          "<table><tr><th>robot poses</th><th>scans</th><th>sampled setups met</th>"
                          "<th>estimated first time right</th></tr>" + "".join(
                              f"<tr><td>{n}</td><td>{m}</td><td>{e(met)}</td><td><span style='display:inline-block;"
