@@ -180,7 +180,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     and the setup spread its checkpoint carries (``meta["setup_spread"]``, fitted by
     ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
     from vpp.planning.expected import PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, sampled_mask, setup_instance
-    from vpp.planning.setcover import group_coverage, solve
+    from vpp.planning.setcover import group_coverage, most_blocks, scan_order, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
         raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
@@ -284,8 +284,6 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if blocks > 1 and len(chosen) > 1 and (setups or (max_poses is not None and len(chosen) > max_poses)):
             # fewer poses than the optimum: for each count, the plan that meets every face in the
             # most setups (a beam search), the price of a pose in first-time-right
-            from vpp.planning.setcover import most_blocks
-
             sizes = len(chosen) - 1 if max_poses is None else min(len(chosen) - 1, max_poses)
             tradeoff = most_blocks(A_opt, areas_opt, groups_opt, blocks, sizes, cost=cost_opt, search=search,
                                    exclusive=exclusive, redundancy=redundancy)
@@ -308,8 +306,6 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             say(f"the optimum needs {len(chosen)} poses; keeping {max_poses} (--max-poses)")
             if tradeoff and len(tradeoff[-1][0]) == max_poses and score(tradeoff[-1][0]) > score(keep):
                 # the beam's plan of that size meets more setups than any of the optimum's poses
-                from vpp.planning.setcover import scan_order
-
                 say(f"keeping instead the {max_poses} poses that meet every face in the most setups")
                 chosen = scan_order(tradeoff[-1][0], positions[[m[0] for m in members]])
             else:

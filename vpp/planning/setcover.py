@@ -671,7 +671,7 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np
 
 #: States kept per plan size by :func:`most_blocks`. Measured on the stair's sampled-setups
 #: instance (40 setups, 155 robot poses of four exposures, 45k elements): widths 30 and 100 find
-#: the same counts, 5 s for sizes 1–6.
+#: the same counts for sizes 1–6, in 12 s and 61 s (beside a benchmark on the other core).
 BEAM = 30
 
 
@@ -723,8 +723,8 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
         children: dict[tuple, tuple] = {}
         for chosen, count in states:
             # each candidate's gain: the elements it completes (one pose short of their k_e)
-            short = (count == model.need - 1).astype(float)
-            gain = np.asarray((B @ sp.diags(short) @ Wt).todense())
+            last = (count == model.need - 1).astype(float)
+            gain = np.asarray((B @ sp.diags(last) @ Wt).todense())
             got = (Wt.T @ (count >= model.need).astype(float))[None, :] + gain   # (n_pool, n_g)
             met, score = rank(got)
             taken = _taken(labels, chosen)
