@@ -1,6 +1,7 @@
 """How does one face's coverage spread over twin setups? The data behind the planner's setup spread.
 
     python benchmarks/setup_spread.py --scans W/test --one-setup W/one1 W/one2 [--model M]
+    python benchmarks/setup_spread.py --one-setup W/one7 [--model M]      # κ between exposures only
 
 ``--scans``: datasets whose scans each have their own twin setup (``vpp dataset``); ``--one-setup``:
 datasets made with ``vpp dataset --one-setup`` (one setup per part, shared by its scans). For
@@ -15,7 +16,11 @@ its calibrated mean probability and its covered share. Printed:
 4. κ (:func:`vpp.coverage.train.fit_setup_sharing`) on the ``--one-setup`` scans, and the same
    quadrant fit on ``--scans``, where two scans of a face never share a setup: what the latent
    shares through the model's own error on that face rather than through the setup; and the
-   same fit between two exposures of one pose in one setup (the planner takes it as 0).
+   same fit between two exposures of one pose in one setup, for each distance between them in
+   stops (the planner takes it as 0 between any two exposures).
+
+Without ``--scans`` only the fits between exposures of the ``--one-setup`` scans are printed, at
+the model's own ρ (its ``setup_spread``).
 """
 
 from __future__ import annotations
@@ -40,11 +45,15 @@ def _pairs(ck, folders):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scans", nargs="+", required=True, help="datasets, each scan its own setup")
+    ap.add_argument("--scans", nargs="+", default=None, help="datasets, each scan its own setup")
     ap.add_argument("--one-setup", nargs="+", required=True, help="datasets of vpp dataset --one-setup")
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped one)")
     args = ap.parse_args()
     ck = _load(args.model)
+    if not args.scans:
+        one, n1 = _pairs(ck, args.one_setup)
+        _between_exposures(one, float(ck.meta["setup_spread"]["rho"]), n1)
+        return
     pairs, n = _pairs(ck, args.scans)
     mean = np.array([float(q @ a / a.sum()) for q, _, a, _ in pairs])
     share = np.array([float(y @ a / a.sum()) for _, y, a, _ in pairs])
@@ -72,9 +81,17 @@ def main() -> None:
           f"{within['pairs']} pairs)")
     print(f"kappa across setups ({n} scans): {across['kappa']:.2f} (concordant {across['concordant']:.3f}, "
           f"{across['pairs']} pairs)")
-    expo = fit_setup_sharing(one, fit["rho"], between="exposures")
-    print(f"kappa within one setup between two exposures of one pose: {expo['kappa']:.2f} "
-          f"(concordant {expo['concordant']:.3f}, {expo['pairs']} pairs)")
+    _between_exposures(one, fit["rho"], n1)
+
+
+def _between_exposures(one, rho: float, n1: int) -> None:
+    expo = fit_setup_sharing(one, rho, between="exposures")
+    print(f"kappa within one setup between two exposures of one pose ({n1} scans, rho {rho:.2f}): "
+          f"{expo['kappa']:.2f} (correlation {expo['correlation']:.2f}, concordant {expo['concordant']:.3f}, "
+          f"{expo['pairs']} pairs)")
+    print("stops apart | pairs | concordant | correlation")
+    for d, f in expo["by_stops"].items():
+        print(f"{d} | {f['pairs']} | {f['concordant']:.3f} | {f['correlation']:.2f}")
 
 
 if __name__ == "__main__":

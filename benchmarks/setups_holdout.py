@@ -22,7 +22,7 @@ import numpy as np
 
 from vpp.coverage.predict import load_predictor
 from vpp.coverage.visibility import visible
-from vpp.planning.expected import HOLDOUT_SETUPS, SETUP_PER_FACE, holdout_setups, sampled_mask
+from vpp.planning.expected import HOLDOUT_SETUPS, SETUP_PER_FACE, holdout_setups, pose_key, sampled_mask
 from vpp.planning.plan import face_requirements
 from vpp.planning.roi import load_roi
 from vpp.simulation.config import ScanConfig
@@ -53,10 +53,13 @@ def main() -> None:
         probs.append(pred.expected(part, scanner, cfg, [cfg.exposure_us], visible=visible(part, scanner, cfg))[0])
         keys.append(100_000 + k)
         levels.append(int(round(cfg.exposure_us)))
-    print(f"{args.plan}: {len(probs)} scans; setup spread rho {spread['rho']:.2f}, kappa {spread['kappa']:.2f}")
+    corr = spread.get("exposure_correlation")
+    print(f"{args.plan}: {len(probs)} scans; setup spread rho {spread['rho']:.2f}, kappa {spread['kappa']:.2f}, "
+          f"between exposures {corr['stops'] if corr else 'independent'}")
     for seed in args.seeds:
         r = holdout_setups(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within, seed,
-                       args.setups, spread["rho"], spread["kappa"])
+                           args.setups, spread["rho"], spread["kappa"],
+                           [pose_key(q["T_part_scanner"]) for q in plan["poses"]], spread.get("exposure_correlation"))
         faces = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r["faces"].items(), key=lambda t: t[1])[:5])
         print(f"seed {seed}: every face met in {r['met']:.1%} of {args.setups} setups; weakest faces: {faces}")
 

@@ -14,6 +14,9 @@
 # 4. The setup spread of the planner's --learned-objective setups: ρ fitted on the test set, κ on
 #    two datasets whose scans share one setup per part (vpp dataset --one-setup, 96 scans,
 #    ~13 min), with the probability map of step 2 kept (vpp calibrate --keep-map).
+# 5. The correlation of a face's latent between two exposures of one pose in one setup: a
+#    --one-setup dataset at six exposures one stop apart (500-16000 µs, seed 3, 72 scans, ~11 min
+#    with 2 workers), fitted with ρ and κ kept (vpp calibrate --keep-map --keep-spread).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-shipped-model}
@@ -37,4 +40,9 @@ for s in 1 2; do
         --out "$WORK/one$s" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed $s --one-setup
 done
 $VPP calibrate "$WORK/test" --model "$WORK/scpnet_cpu.pt" --keep-map --one-setup "$WORK/one1" "$WORK/one2" \
+    --out "$WORK/scpnet_cpu.pt"
+$VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+    --out "$WORK/one7" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed 3 --one-setup \
+    --exposures 500 1000 2000 4000 8000 16000
+$VPP calibrate --model "$WORK/scpnet_cpu.pt" --keep-map --keep-spread --one-setup "$WORK/one7" \
     --out "$WORK/scpnet_cpu.pt"

@@ -235,10 +235,13 @@ def test_sampled_setups_keep_each_scans_mean_and_share_the_latent_by_kappa():
     assert abs(np.corrcoef(*shares(1.0, (1000, 4000)))[0, 1]) < 0.3
 
 
-def test_a_setups_instance_needs_each_face_in_every_setup_as_the_report_counts():
+@pytest.mark.parametrize("correlated", [False, True])
+def test_a_setups_instance_needs_each_face_in_every_setup_as_the_report_counts(correlated):
     """setup_instance: S blocks with the groups repeated per block; each block's coverage of a
     group is what setup_covered (the report) gives for that setup, and the exact set cover on it
-    meets every face in every setup (brute force over all candidate subsets finds no smaller)."""
+    meets every face in every setup (brute force over all candidate subsets finds no smaller);
+    the same with the latents correlated between exposures (the candidates in three robot
+    poses of two exposures each)."""
     rng = np.random.default_rng(4)
     T, C, S = 40, 6, 4
     P = sp.csr_matrix(rng.integers(60, 251, (C, T)) * (rng.random((C, T)) < 0.7)).astype(np.uint8)
@@ -246,12 +249,16 @@ def test_a_setups_instance_needs_each_face_in_every_setup_as_the_report_counts()
     groups = [(np.arange(0, 20), 0.6), (np.arange(20, 40), 0.3)]
     faces = np.repeat([11, 12], 20)
     levels = np.array([250, 1000, 1000, 4000, 4000, 16000])
-    A, a, g = setup_instance(P, areas, groups, levels, 0.8, 0.5, seed=2, setups=S, per_face=None, faces=[11, 12])
+    views = np.array([101, 101, 202, 202, 303, 303])
+    corr = dict(views=views, exposure_correlation=EXPO_CORR) if correlated else {}
+    A, a, g = setup_instance(P, areas, groups, levels, 0.8, 0.5, seed=2, setups=S, per_face=None, faces=[11, 12],
+                             **corr)
     assert A.shape == (C, S * T) and len(g) == S * len(groups)
     sel = [0, 2, 3]
     cov = group_coverage(A, a, g, sel).reshape(S, -1)
     rep = setup_covered([P[j].toarray()[0] / 250 for j in sel], sel, levels[sel].tolist(), faces, seed=2, setups=S,
-                        rho=0.8, kappa=0.5)
+                        rho=0.8, kappa=0.5, **({"views": views[sel].tolist(), "exposure_correlation": EXPO_CORR}
+                                              if correlated else {}))
     want = [[float(areas[idx] @ rep[s, idx] / areas[idx].sum()) for idx, _ in groups] for s in range(S)]
     np.testing.assert_allclose(cov, want, atol=1e-12)
     res = solve(A, a, g, time_limit=10)
@@ -296,6 +303,37 @@ def test_the_setup_sharing_fit_recovers_kappa():
     assert fit_setup_sharing(pairs(0.0), 0.9)["kappa"] < 0.1
 
 
+def test_the_setup_sharing_fit_between_exposures_by_stops():
+    """Faces of one setup seen from one pose at 1000, 2000, 4000 and 8000 µs, their latents
+    correlated 0.6 one stop apart, 0.2 two stops apart, 0 three: the fit between exposures finds
+    each distance's correlation within 0.1, and the pooled figure lies between them."""
+    from scipy.special import ndtr
+
+    C = np.array([[1.0, 0.6, 0.2, 0.0], [0.6, 1.0, 0.6, 0.2], [0.2, 0.6, 1.0, 0.6], [0.0, 0.2, 0.6, 1.0]])
+    L = np.linalg.cholesky(C)
+    rng = np.random.default_rng(1)
+    rho, n, out = 0.9, 100, []
+    for g in range(600):
+        w = L @ rng.standard_normal(4)
+        for e, wk in zip((1000, 2000, 4000, 8000), w):
+            p = rng.uniform(0.1, 0.9, n)
+            y = ndtr(rho * wk + np.sqrt(1 - rho * rho) * rng.standard_normal(n)) < p
+            out.append((p, y.astype(float), np.ones(n), (f"d{g % 3}", g, (0.0, 0.0, 0.0), e)))
+    fit = fit_setup_sharing(out, rho, between="exposures")
+    assert sorted(fit["by_stops"]) == [1, 2, 3]
+    for d, want in ((1, 0.6), (2, 0.2), (3, 0.0)):
+        assert fit["by_stops"][d]["correlation"] == pytest.approx(want, abs=0.1), d
+    assert fit["by_stops"][1]["pairs"] == 3 * 600 and fit["pairs"] == 6 * 600
+    assert fit["by_stops"][3]["correlation"] < fit["correlation"] < fit["by_stops"][1]["correlation"]
+    # as vpp calibrate stores it: the grid one stop a step over these and the planner's exposures
+    from vpp.coverage.train import exposure_correlation_fit
+
+    ec = exposure_correlation_fit(out, rho)
+    assert ec["grid_us"] == [250.0 * 2 ** i for i in range(7)] and set(ec["stops"]) == {"1", "2", "3"}
+    assert ec["stops"]["1"] == pytest.approx(fit["by_stops"][1]["correlation"], abs=1e-4)
+    assert exposure_correlation_fit([q for q in out if q[3][3] == 1000], rho) is None   # one exposure
+
+
 
 def test_a_plan_checked_in_held_out_setups_meets_a_face_as_its_spread_says():
     """holdout_setups: one scan of a face of 2000 triangles at p = 0.5. Without spread (ρ = 0) every
@@ -311,3 +349,78 @@ def test_a_plan_checked_in_held_out_setups_meets_a_face_as_its_spread_says():
     assert flat == [1.0, 0.0]
     spread = holdout_setups(p, [1], [1000], faces, areas, {3: 0.5}, within, seed=1, setups=400, rho=0.9, kappa=0.5)
     assert 0.4 < spread["met"] < 0.6 and spread["faces"] == {"3": spread["met"]}
+
+
+EXPO_CORR = {"stops": {1: 0.7, 2: 0.2, 3: -0.4}, "grid_us": [1000.0, 2000.0, 4000.0, 8000.0]}
+
+
+def test_correlated_exposures_keep_each_scans_mean_and_the_fitted_correlation():
+    """Draws with a face's latents correlated between exposures (setup_hits' exposure_correlation):
+    every scan still covers each triangle with its probability on average over the setups, and
+    the quadrant fit between exposures of one pose (fit_setup_sharing, as vpp calibrate runs it on
+    twin scans) finds the correlation each distance was drawn with, within 0.1; without it the
+    exposures are independent (correlation under 0.1)."""
+    from vpp.planning.expected import pose_key
+
+    S, n, faces, rho, kappa = 400, 60, 8, 0.95, 0.5
+    levels = (1000, 2000, 4000, 8000)
+    view = pose_key(np.eye(4))
+    tri = np.arange(faces * n)
+    face = tri // n
+    p = np.full(len(tri), 0.5)
+    units = to_units(p)
+    cand, lv = np.concatenate([np.full(len(tri), c) for c in range(4)]), np.repeat(levels, len(tri))
+    args = (np.tile(units, 4), cand, np.tile(tri, 4), np.tile(face, 4), lv)
+    for corr, want in ((EXPO_CORR, {1: 0.7, 2: 0.2, 3: -0.4}), (None, {1: 0.0, 2: 0.0, 3: 0.0})):
+        h = setup_hits(*args, seed=3, setups=S, rho=rho, kappa=kappa, views=np.full(len(cand), view),
+                       exposure_correlation=corr)
+        np.testing.assert_allclose(h.mean(axis=0).reshape(4, -1).mean(axis=1), 0.5, atol=0.03)
+        pairs = []
+        for s in range(S):
+            for c, e in enumerate(levels):
+                for f in range(faces):
+                    m = slice(c * len(tri) + f * n, c * len(tri) + (f + 1) * n)
+                    pairs.append((p[:n], h[s, m].astype(float), np.ones(n), (f"s{s}", f, (0.0, 0.0, 0.0), e)))
+        fit = fit_setup_sharing(pairs, rho, between="exposures")
+        for d, r in want.items():
+            assert fit["by_stops"][d]["correlation"] == pytest.approx(r, abs=0.1), (corr is None, d)
+
+
+def test_correlated_draws_of_a_scan_do_not_depend_on_the_others_drawn_with_it():
+    """The set cover draws every candidate at once, the plan's report only its poses: a scan's
+    draws must be the same either way (the latents live on the fixed exposure grid)."""
+    from vpp.planning.expected import pose_key
+
+    rng = np.random.default_rng(0)
+    tri = np.arange(300)
+    face = tri // 50
+    p_units = to_units(rng.uniform(0.05, 0.95, len(tri)))
+    views = [pose_key(np.diag([1.0, 1.0, 1.0, 1.0])), pose_key(np.diag([1.0, -1.0, -1.0, 1.0]))]
+    scans = [(0, 1000, views[0]), (1, 4000, views[0]), (2, 2000, views[1]), (3, 8000, views[1])]
+    every = setup_covered([p_units / 250.0] * 4, [c for c, _, _ in scans], [e for _, e, _ in scans], face, seed=2,
+                          setups=30, rho=0.9, kappa=0.4, views=[v for *_, v in scans],
+                          exposure_correlation=EXPO_CORR)
+    union = np.zeros_like(every)
+    for c, e, v in scans:
+        union |= setup_covered([p_units / 250.0], [c], [e], face, seed=2, setups=30, rho=0.9, kappa=0.4, views=[v],
+                               exposure_correlation=EXPO_CORR)
+    np.testing.assert_array_equal(every, union)
+    assert 0.1 < every.mean() < 0.99
+    with pytest.raises(ValueError, match="robot pose"):
+        setup_hits(p_units, np.zeros(len(tri)), tri, face, np.full(len(tri), 1000), exposure_correlation=EXPO_CORR)
+
+
+def test_the_exposure_correlation_matrix_is_a_correlation_matrix():
+    """The measured figures of separate pairs (the twin's: 0.69 one stop apart, −0.69 five) need not
+    make a correlation matrix; the projection gives one, close to them where they do."""
+    from vpp.planning.expected import exposure_correlation_matrix, grid_index
+
+    stops = {1: 0.69, 2: 0.19, 3: -0.40, 4: -0.60, 5: -0.69}
+    grid = 250.0 * 2.0 ** np.arange(7)
+    C = exposure_correlation_matrix(grid, stops)
+    assert np.linalg.eigvalsh(C).min() > -1e-9 and np.allclose(np.diag(C), 1.0)
+    assert C[0, 1] == pytest.approx(0.69, abs=0.1) and C[0, 5] == pytest.approx(-0.69, abs=0.15)
+    C4 = exposure_correlation_matrix(grid[::2], stops)        # 2, 4, 6 stops apart: already one
+    assert C4[0, 1] == pytest.approx(0.19, abs=1e-6) and C4[0, 2] == pytest.approx(-0.60, abs=1e-6)
+    assert C4[0, 3] == pytest.approx(-0.69, abs=0.05)         # 6 stops: the farthest measured
+    assert grid_index([250, 300, 20000, 10], grid).tolist() == [0, 0, 6, 0]

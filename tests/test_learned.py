@@ -86,6 +86,18 @@ def test_train_evaluate_predict(tiny, tmp_path):
 
     assert all(torch.equal(a, b) for a, b in zip(load_checkpoint(model).model.state_dict().values(),
                                                  c.model.state_dict().values()))
+    # --keep-spread: ρ and κ kept, only the correlation between exposures fitted (none here: the
+    # scans have one exposure), no datasets needed; refused on a model with no spread to keep
+    kept = tmp_path / "k.pt"
+    assert main(["calibrate", "--model", str(cal_model), "--keep-map", "--keep-spread", "--one-setup", str(out),
+                 "--out", str(kept), "-q"]) == 0
+    k = load_checkpoint(kept).meta["setup_spread"]
+    assert k["rho"] == c.meta["setup_spread"]["rho"] and k["kappa"] == c.meta["setup_spread"]["kappa"]
+    assert "exposure_correlation" not in k
+    assert main(["calibrate", "--model", str(model), "--keep-map", "--keep-spread", "--one-setup", str(out),
+                 "--out", str(tmp_path / "y.pt"), "-q"]) == 2
+    assert main(["calibrate", "--model", str(model), "--out", str(tmp_path / "y.pt"), "-q"]) == 2
+    assert not (tmp_path / "y.pt").exists()
     # no scan to fit on: one message, exit 2, nothing written
     empty = tmp_path / "empty"
     empty.mkdir()

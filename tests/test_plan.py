@@ -139,6 +139,23 @@ def test_vpp_plan_command_and_report(tmp_path, box):
     assert blue.sum() > 2000  # the part, coloured by predicted coverage, is drawn on the page
 
 
+def test_vpp_plan_exposures_option(tmp_path, box, capsys):
+    """--exposures sets the candidates' exposures (an FOV-only plan then scans at one of them,
+    not at the scanner's default), and one outside the scanner's range is refused by name."""
+    mesh = tmp_path / "box.ply"
+    write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
+    roi = tmp_path / "roi.json"
+    roi.write_text(json.dumps({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}))
+    out = tmp_path / "plan"
+    assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--exposures", "3000",
+                 "--out", str(out), "-q"]) == 0
+    d = json.loads((out / "plan.json").read_text())
+    assert d["poses"] and {p["exposure_us"] for p in d["poses"]} == {3000.0}
+    bad = tmp_path / "bad"
+    assert main(["plan", str(mesh), "--roi", str(roi), "--exposures", "1000", "90000", "--out", str(bad), "-q"]) == 2
+    assert "90000" in capsys.readouterr().err and not bad.exists()
+
+
 def test_vpp_plan_bad_roi(tmp_path):
     roi = tmp_path / "roi.json"
     roi.write_text(json.dumps({"specs": [{"name": "x", "type": "flatness", "faces": [999]}]}))
@@ -515,3 +532,47 @@ def test_learned_setups_plan_keeps_every_exposure_of_its_poses(box, monkeypatch)
     assert p.poses and len(per_pose) == p.robot_poses == p.solver["robot_poses"]
     assert all(sorted(e) == [250.0, 1000.0, 4000.0] for e in per_pose.values())
 
+
+
+def test_learned_setups_plan_with_exposures_correlated(box, monkeypatch):
+    """A model whose setup spread carries the measured correlation between exposures: the plan
+    reports it, each face's reported coverage is its least over the sampled setups as the set
+    cover drew them (recomputed here with each pose's robot-pose key), and its hold-out check is
+    the same function's on other draws."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.predict import load_predictor
+    from vpp.planning.expected import holdout_setups, pose_key, sampled_mask, setup_covered
+    from vpp.simulation.config import ScanConfig
+
+    corr = {"stops": {"1": 0.7, "2": 0.2, "3": -0.4}, "grid_us": [250.0, 500.0, 1000.0, 2000.0, 4000.0]}
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(
+        meta={"setup_spread": {"rho": 0.8, "kappa": 0.5, "exposure_correlation": corr}}))
+    opts = dict(OPTS, exposures_us=(250.0, 500.0, 1000.0))
+    p = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
+             exposures_per_pose=3, learned_objective="setups", learned_setups=5)
+    info = p.solver["learned_setups"]
+    assert info["exposure_correlation"] == corr and p.poses
+    probs = [pred.expected(box, Scanner.preset(), ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us),
+                           [q.exposure_us])[0] for q in p.poses]
+    cands, levels = [q.candidate for q in p.poses], [int(round(q.exposure_us)) for q in p.poses]
+    views = [pose_key(q.T_part_scanner) for q in p.poses]
+    assert len(set(views)) == p.robot_poses < len(p.poses)
+    cov = setup_covered(probs, cands, levels, box.face_ids, seed=0, setups=5, rho=0.8, kappa=0.5, views=views,
+                        exposure_correlation=corr)
+    sample = sampled_mask(box.face_ids, np.isin(box.face_ids, [1, 3]), seed=0, per_face=100)
+    for s in p.specs:
+        f = s["faces"][0]
+        m = (box.face_ids == f) & sample
+        least = (cov[:, m] @ box.areas[m] / box.areas[m].sum()).min()
+        assert s["predicted"]["learned"][str(f)] == pytest.approx(least, abs=1e-12)
+        assert (s["status"] == "ok") == (least + 1e-9 >= s["required_coverage"])
+    again = holdout_setups(probs, cands, levels, box.face_ids, box.areas, {1: 0.3, 3: 0.05}, sample, 1_000_003, 200,
+                           0.8, 0.5, views, corr)
+    assert info["holdout"] == again
+    indep = holdout_setups(probs, cands, levels, box.face_ids, box.areas, {1: 0.3, 3: 0.05}, sample, 1_000_003, 200,
+                           0.8, 0.5)
+    assert indep["faces"] != again["faces"]          # the correlation changes the draws

@@ -384,6 +384,13 @@ def test_searching_the_largest_exposure_sets_only_keeps_the_optimum(seed):
     assert ref is not None and len(res.chosen) == len(ref) and res.feasible
     assert satisfied(A_all.toarray(), areas, groups, res.chosen, res.unmet)
     assert len(solve(A_all, areas, groups, cost=cost).chosen) == len(res.chosen)
+    # only the largest sets built (largest_only): the same rows searched, the same pose count
+    A_top, top, _ = exposure_sets(sp.csr_matrix(A), cands, per_pose, largest_only=True)
+    assert set(top[len(cands):]) == {m for m, s in zip(members, search) if s and len(m) > 1}
+    assert len(top) <= len(members)
+    ex = np.array([cands[m[0]].view for m in top])
+    lean = solve(A_top, areas, groups, search=~dominated_sets(top, cands, per_pose, exclusive=True), exclusive=ex)
+    assert len(lean.chosen) == len(ref) and satisfied(A_top.toarray(), areas, groups, lean.chosen, lean.unmet)
 
 
 def _views_that_need_all_their_exposures(rng):

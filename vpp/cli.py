@@ -209,6 +209,14 @@ def cmd_plan(args) -> int:
         raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
+    candidate_options = None
+    if args.exposures is not None:
+        lo, hi = scanner.sensor.exposure_range_us
+        bad = [e for e in args.exposures if not lo <= e <= hi]
+        if bad:
+            raise ConfigError(f"--exposures {bad} µs outside the scanner's exposure range [{lo:g}, {hi:g}] µs "
+                              f"({args.scanner or 'the default scanner'})")
+        candidate_options = {"exposures_us": tuple(sorted(set(float(e) for e in args.exposures)))}
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)
@@ -230,7 +238,8 @@ def cmd_plan(args) -> int:
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
                    predictor=predictor, progress=say, inputs=inputs, workers=args.workers,
                    leave_one_out=not args.no_leave_one_out, learned_objective=args.learned_objective,
-                   learned_union=args.learned_union, learned_setups=args.learned_setups)
+                   learned_union=args.learned_union, learned_setups=args.learned_setups,
+                   candidate_options=candidate_options)
     if args.setups > 1 or args.part_up == "auto":
         from vpp.planning.setups import plan_setups
 
@@ -357,12 +366,19 @@ def cmd_calibrate(args) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
+        if not args.datasets and not args.keep_spread:
+            raise VppErrorArg("calibrate: give the datasets to fit ρ on (each scan its own setup), or "
+                              "--keep-map --keep-spread --one-setup DATASET to fit the correlation between exposures only")
         got = calibrate_checkpoint(model, _scan_files(args.datasets), out, keep_map=args.keep_map,
                                    one_setup_files=_scan_files(args.one_setup) if args.one_setup else None,
-                                   progress=say)
+                                   progress=say, keep_spread=args.keep_spread)
     except ValueError as e:
         raise VppErrorArg(f"{model}: {e}") from None
     sp = got["setup_spread"]
+    if "exposure_correlation" in sp:
+        ec = sp["exposure_correlation"]
+        print("between two exposures of one pose: correlation " + ", ".join(
+            f"{v:.2f} at {d} stop(s) ({ec['pairs'][d]} pairs)" for d, v in ec["stops"].items()))
     print(f"setup spread ρ = {sp['rho']:.2f} ({sp['faces']} faces of {sp['scans']} scans)"
           + (f", shared between poses κ = {sp['kappa']:.2f}" if "kappa" in sp else
              ": no κ (give scans of one setup with --one-setup for the planner's --learned-objective setups)"))
@@ -504,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="let one robot pose take up to N exposures (the scanner's multiple-exposure mode; "
                         "the plan then minimises robot poses; default 1: it minimises scans, and a pose "
                         "may be scanned at two exposures as two scans)")
+    p.add_argument("--exposures", type=float, nargs="+", default=None, metavar="US",
+                   help="the candidates' exposures, µs (default 250 1000 4000 16000; FOV-only: the scanner's "
+                        "default exposure)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="processes for the simulated or learned coverage matrix and the what-if scans "
@@ -572,14 +591,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="fit a model's probability map and setup spread on scans it was not "
                                          "trained on (for the planner's expected and setups objectives)")
-    p.add_argument("datasets", nargs="+", help="dataset folders or scan files, each scan its own setup")
+    p.add_argument("datasets", nargs="*", help="dataset folders or scan files, each scan its own setup")
     p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
     p.add_argument("--out", required=True, help="calibrated checkpoint to write")
+    p.add_argument("--keep-spread", action="store_true",
+                   help="with --keep-map: keep the checkpoint's ρ and κ too, and fit only the correlation "
+                        "between exposures of one pose on the --one-setup scans (no datasets needed)")
     p.add_argument("--keep-map", action="store_true",
                    help="keep the checkpoint's probability map, fit the setup spread only")
     p.add_argument("--one-setup", nargs="+", default=None,
                    help="datasets made with vpp dataset --one-setup: the share of a face's setup that its "
-                        "scans from other poses have in common (κ)")
+                        "scans from other poses have in common (κ), and the correlation between exposures of one pose")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_calibrate)
 

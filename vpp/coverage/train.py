@@ -253,7 +253,10 @@ def fit_setup_sharing(pairs, rho: float, between: str = "poses") -> dict:
     with probability 1/2 + arcsin(κ)/π (the bivariate normal's quadrant probability): κ =
     sin(π·(concordant share − 1/2)), clipped to [0, 1]. Faces whose share equals its median
     (none of them covered where the median is 0 too) are left out. ``between="exposures"``: the
-    same for two scans of a face from one pose at two exposures (what the planner takes as 0)."""
+    same for two scans of a face from one pose at two exposures, with ``by_stops`` the same fit
+    for each distance between the two exposures in stops (|log2| of their ratio, rounded), and
+    ``correlation`` the unclipped sin(π·(share − 1/2)) (below 0 where a setup that darkens a face
+    at one exposure saves it from saturating at the other)."""
     from vpp.planning.expected import conditional
 
     side = {}
@@ -267,50 +270,113 @@ def fit_setup_sharing(pairs, rho: float, between: str = "poses") -> dict:
                 group, other = (key[0], key[1], key[2]), key[3]
             side.setdefault(group, []).append((other, obs < med))
     agree = total = 0
+    stops: dict[int, list[int]] = {}
     for members in side.values():
         for i in range(len(members)):
             for j in range(i + 1, len(members)):
                 if members[i][0] != members[j][0]:
                     total += 1
-                    agree += members[i][1] == members[j][1]
+                    same = members[i][1] == members[j][1]
+                    agree += same
+                    if between != "poses":
+                        d = int(round(abs(np.log2(members[i][0] / members[j][0]))))
+                        stops.setdefault(d, [0, 0])
+                        stops[d][0] += same
+                        stops[d][1] += 1
     if total == 0:
-        raise ValueError("no face seen by two scans of one setup at one exposure from two poses: "
+        what = "at one exposure from two poses" if between == "poses" else "from one pose at two exposures"
+        raise ValueError(f"no face seen by two scans of one setup {what}: "
                          "κ needs scans of one setup (vpp dataset --one-setup)")
-    share = agree / total
-    return {"kappa": float(np.clip(np.sin(np.pi * (share - 0.5)), 0.0, 1.0)), "concordant": float(share),
-            "pairs": int(total)}
+
+    def fit(a, n):
+        share = a / n
+        r = float(np.sin(np.pi * (share - 0.5)))
+        return {"kappa": float(np.clip(r, 0.0, 1.0)), "correlation": r, "concordant": float(share), "pairs": int(n)}
+
+    out = fit(agree, total)
+    if between != "poses":
+        out["by_stops"] = {d: fit(a, n) for d, (a, n) in sorted(stops.items())}
+    return out
+
+
+#: A distance between two exposures (in stops) enters the fitted exposure correlation with at
+#: least this many pairs of scans of a face.
+EXPOSURE_MIN_PAIRS = 30
+
+
+def exposure_correlation_fit(pairs, rho: float, planner_exposures=None) -> dict | None:
+    """The planner's correlation of a face's latent between two exposures of one robot pose in one
+    setup (:mod:`vpp.planning.expected`, ``setup_spread["exposure_correlation"]``), from ``pairs``
+    of :func:`face_pairs` of scans of one setup: ``{"stops": {stops apart: correlation}, "pairs":
+    {stops apart: pairs}, "grid_us": [...]}``, each distance with at least
+    :data:`EXPOSURE_MIN_PAIRS` pairs (:func:`fit_setup_sharing`, ``by_stops``), the grid one stop a
+    step over the exposures measured and ``planner_exposures`` (default the planner's candidate
+    exposures); None when no two exposures of one pose were scanned."""
+    if planner_exposures is None:
+        from vpp.planning.candidates import EXPOSURES_US as planner_exposures
+    try:
+        fit = fit_setup_sharing(pairs, rho, between="exposures")
+    except ValueError:
+        return None
+    stops = {d: f for d, f in fit["by_stops"].items() if f["pairs"] >= EXPOSURE_MIN_PAIRS and d > 0}
+    if not stops:
+        return None
+    measured = [float(k[3]) for *_, k in pairs] + [float(e) for e in planner_exposures]
+    lo, hi = min(measured), max(measured)
+    grid = [lo * 2.0 ** i for i in range(int(np.ceil(np.log2(hi / lo) - 1e-9)) + 1)]
+    return {"stops": {str(d): round(f["correlation"], 4) for d, f in stops.items()},
+            "pairs": {str(d): f["pairs"] for d, f in stops.items()}, "grid_us": grid}
 
 
 def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = False, one_setup_files=None,
-                         progress: Callable[[str], None] | None = None) -> dict:
+                         progress: Callable[[str], None] | None = None, keep_spread: bool = False) -> dict:
     """Fit a checkpoint's probability map (:func:`calibrate_probabilities`; kept with
     ``keep_map``) and its setup spread (ρ, :func:`fit_setup_spread`) on ``scan_files`` (scans that
-    each have their own setup, not trained on), κ (:func:`fit_setup_sharing`) on
-    ``one_setup_files`` (scans sharing a setup per dataset folder), and write it to ``out_path``;
-    returns the new ``meta`` entries."""
+    each have their own setup, not trained on), κ (:func:`fit_setup_sharing`) and the correlation
+    between exposures (:func:`exposure_correlation_fit`) on ``one_setup_files`` (scans sharing a
+    setup per dataset folder), and write it to ``out_path``; returns the new ``meta`` entries.
+    With ``keep_spread`` (and ``keep_map``) ρ and κ are the checkpoint's and no ``scan_files``
+    are needed: the ``one_setup_files`` fit the correlation between exposures only."""
     from vpp.coverage.net import load_checkpoint, save_checkpoint
 
     say = progress or (lambda m_: None)
     ck = load_checkpoint(model_path)
-    samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28))
-    if not samples:
-        raise ValueError("no scan with a visible triangle to calibrate on")
-    say(f"{len(samples)} scans: the network's probabilities")
-    prob = probability_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5))
-    cal = ck.meta.get("calibration") if keep_map else calibrate_probabilities(prob, samples)
+    old = dict(ck.meta.get("setup_spread") or {})
+    if keep_spread:
+        if not keep_map or "rho" not in old or "kappa" not in old or not one_setup_files:
+            raise ValueError("keep_spread keeps the checkpoint's map, ρ and κ (keep_map, a checkpoint fitted "
+                             "before) and fits the correlation between exposures on scans of one setup")
+        cal, spread = ck.meta.get("calibration"), old
+    else:
+        samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28))
+        if not samples:
+            raise ValueError("no scan with a visible triangle to calibrate on")
+        say(f"{len(samples)} scans: the network's probabilities")
+        prob = probability_samples(ck.model, ck.normalizer, samples, ck.meta.get("group", 5))
+        cal = ck.meta.get("calibration") if keep_map else calibrate_probabilities(prob, samples)
+        if not cal or not cal.get("p"):
+            raise ValueError(f"{model_path}: no probability map to keep (calibrate without keep_map)")
+        spread = fit_setup_spread(face_pairs(prob, samples, cal))
+        spread["scans"] = len(samples)
+        say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
     if not cal or not cal.get("p"):
         raise ValueError(f"{model_path}: no probability map to keep (calibrate without keep_map)")
-    spread = fit_setup_spread(face_pairs(prob, samples, cal))
-    spread["scans"] = len(samples)
-    say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
     if one_setup_files:
         one = load_samples(sorted(map(str, one_setup_files)), ck.meta.get("voxel_size", 0.28))
         p1 = probability_samples(ck.model, ck.normalizer, one, ck.meta.get("group", 5))
-        sharing = fit_setup_sharing(face_pairs(p1, one, cal), spread["rho"])
-        spread.update(kappa=sharing["kappa"], kappa_fit={**sharing, "scans": len(one)})
-        say(f"setup sharing κ = {sharing['kappa']:.2f} from {sharing['pairs']} pairs of scans of one setup")
-    elif "kappa" in (ck.meta.get("setup_spread") or {}):
-        spread.update({k: ck.meta["setup_spread"][k] for k in ("kappa", "kappa_fit") if k in ck.meta["setup_spread"]})
+        pairs = face_pairs(p1, one, cal)
+        if not keep_spread:
+            sharing = fit_setup_sharing(pairs, spread["rho"])
+            spread.update(kappa=sharing["kappa"], kappa_fit={**sharing, "scans": len(one)})
+            say(f"setup sharing κ = {sharing['kappa']:.2f} from {sharing['pairs']} pairs of scans of one setup")
+        corr = exposure_correlation_fit(pairs, spread["rho"])
+        spread.pop("exposure_correlation", None)
+        if corr is not None:
+            spread["exposure_correlation"] = {**corr, "scans": len(one)}
+            say("between exposures of one pose: correlation " +
+                ", ".join(f"{v:.2f} at {d} stop(s)" for d, v in corr["stops"].items()))
+    elif "kappa" in old:
+        spread.update({k: old[k] for k in ("kappa", "kappa_fit", "exposure_correlation") if k in old})
     meta = {**ck.meta, "calibration": cal, "setup_spread": spread}
     import os
 

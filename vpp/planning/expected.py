@@ -60,6 +60,14 @@ setups misses a new one with probability about 1/(S + 1) per face, and more, sin
 picks the plan that just meets those S: :func:`holdout_setups` checks it on setups of other draws.
 ρ and κ are fitted on scans (:func:`vpp.coverage.train.fit_setup_spread`, ρ at most 0.95, which
 the twin's scans reach; κ from scans of one setup, :func:`vpp.coverage.train.fit_setup_sharing`).
+
+Between two exposures the latents are independent unless the model carries their measured
+correlation (``setup_spread["exposure_correlation"]``, :func:`vpp.coverage.train.exposure_correlation_fit`):
+then z_{f,e} is correlated between exposures, and η between the exposures of one robot pose, by
+the correlation measured at their distance in stops (the twin's: 0.69 one stop apart, 0.19 two,
+−0.40 to −0.69 three to five: a setup that darkens a face at one exposure saves it from
+saturating at a far one), drawn on a fixed grid of exposures so that a scan's draws do not
+depend on the scans drawn with it (:func:`setup_hits`).
 """
 
 from __future__ import annotations
@@ -223,29 +231,80 @@ def union_share(probabilities: list[np.ndarray], candidates: list[int], seed: in
     return covered.mean(axis=0)
 
 
+def pose_key(T_part_scanner) -> int:
+    """A robot pose's key in the draws of :func:`setup_hits` (``views``): a hash of its pose
+    rounded to 1e-6 (mm and rotation entries), the same for every exposure of it, in the set
+    cover's candidates and in the plan's poses alike."""
+    import hashlib
+
+    T = np.round(np.asarray(T_part_scanner, float)[:3, :4], 6) + 0.0     # no negative zero
+    return int.from_bytes(hashlib.blake2b(T.tobytes(), digest_size=7).digest(), "little")
+
+
+def exposure_correlation_matrix(grid_us, stops: dict) -> np.ndarray:
+    """(L, L): the correlation of a face's latent between the exposures ``grid_us`` (µs) in one
+    setup, ``stops`` {stops apart: correlation} as :func:`vpp.coverage.train.fit_setup_sharing`
+    measures it (``by_stops``): each pair at the rounded |log2| of its ratio, the farthest measured
+    distance for farther pairs, the nearest measured one for a gap; projected onto the
+    correlation matrices (eigenvalues clipped at 0, unit diagonal), as measured figures of
+    separate pairs need not make one."""
+    lv = np.asarray(grid_us, float)
+    d = np.rint(np.abs(np.log2(lv[:, None] / lv[None, :]))).astype(int)
+    known = np.array(sorted(int(k) for k in stops), int)
+    if len(known) == 0:
+        raise ValueError("exposure correlation: no distance measured")
+    value = {int(k): float(v) for k, v in stops.items()}
+    C = np.eye(len(lv))
+    for i, j in zip(*np.nonzero(d)):
+        C[i, j] = value[int(known[np.argmin(np.abs(known - d[i, j]))])]
+    w, V = np.linalg.eigh((C + C.T) / 2)
+    C = (V * np.clip(w, 0.0, None)) @ V.T
+    s = np.sqrt(np.clip(np.diag(C), 1e-12, None))
+    return C / s[:, None] / s[None, :]
+
+
+def grid_index(levels, grid_us) -> np.ndarray:
+    """Each exposure level's nearest point of ``grid_us`` in stops (clamped at its ends)."""
+    g = np.log2(np.asarray(grid_us, float))
+    x = np.log2(np.maximum(np.asarray(levels, float), 1e-9))
+    return np.argmin(np.abs(x[:, None] - g[None, :]), axis=1)
+
+
+def _root(C: np.ndarray) -> np.ndarray:
+    """Symmetric square root M of a correlation matrix (M Mᵀ = C)."""
+    w, V = np.linalg.eigh(C)
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
 def setup_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, face: np.ndarray, level: np.ndarray,
-               seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0) -> np.ndarray:
+               seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0,
+               views: np.ndarray | None = None, exposure_correlation: dict | None = None) -> np.ndarray:
     """(S, n) bool: whether scan ``cand[n]`` (at exposure ``level[n]``, an integer such as its
     exposure in µs) covers triangle ``tri[n]`` of face ``face[n]`` in each of S sampled setups
     (module docstring): z per (setup, face, exposure) stratified over the S setups, η per (setup,
     face, scan) and ε per (scan, triangle) hashed, so that each draw is a function of its keys and
-    the seed only."""
+    the seed only.
+
+    With ``exposure_correlation`` (``{"stops": {stops apart: correlation}, "grid_us": [...]}``,
+    the model's measured ``setup_spread["exposure_correlation"]``) a face's latents at two
+    exposures are no longer independent: z of (face, exposure) correlated between the exposures
+    by :func:`exposure_correlation_matrix`, and η per (setup, face, robot pose ``views[n]``,
+    exposure) correlated in the same way between the exposures of one robot pose (two exposures
+    one stop apart see a face darkened or saturated together, three stops apart the one is what
+    saves the other). ``views``: each scan's robot pose (:func:`pose_key`), required then."""
     from scipy.special import ndtri
 
     if not 0.0 <= kappa <= 1.0:
         raise ValueError(f"kappa must be in [0, 1], got {kappa}")
     cand, tri = np.asarray(cand, np.int64), np.asarray(tri, np.int64)
     face, level = np.asarray(face, np.int64), np.asarray(level, np.int64)
+    if exposure_correlation:
+        if views is None:
+            raise ValueError("exposure_correlation needs each scan's robot pose (views)")
+        return _correlated_hits(p_units, cand, tri, face, level, np.asarray(views, np.int64), seed, setups,
+                                rho, kappa, exposure_correlation)
     k, v = _draws(seed, cand, tri, "independent", setups)
-    # z: for each (face, exposure) a random permutation of the S strata (not a cyclic shift, which
-    # would tie the few faces' latents to one another), a hashed position within each stratum
-    keys, at = np.unique(np.stack([face, level]), axis=1, return_inverse=True)
-    at = np.asarray(at).reshape(-1)
-    s_idx = np.arange(setups, dtype=np.int64)
-    rank_h, pos_h = _draws(seed + 0x5A5A5A, keys[1][:, None] + 0 * s_idx, keys[0][:, None] * setups + s_idx,
-                           "independent", 1 << 30)
-    strata = np.argsort(np.argsort(rank_h, axis=1, kind="stable"), axis=1, kind="stable")
-    Z = ndtri(np.clip((strata + pos_h) / setups, 1e-12, 1 - 1e-12))          # (keys, S)
+    _, at, Z = _stratified_z(seed, face, level, setups)                         # (keys, S)
     p = np.asarray(p_units, float) / RESOLUTION
     out = np.empty((setups, len(p)), bool)
     for s in range(setups):
@@ -256,15 +315,66 @@ def setup_hits(p_units: np.ndarray, cand: np.ndarray, tri: np.ndarray, face: np.
     return out
 
 
+def _stratified_z(seed: int, face: np.ndarray, level: np.ndarray, setups: int):
+    """(keys (2, K) of (face, level), at (n,) each entry's key, Z (K, S)): z per (face, exposure),
+    for each key a random permutation of the S strata (not a cyclic shift, which would tie the
+    few faces' latents to one another) and a hashed position within each stratum."""
+    from scipy.special import ndtri
+
+    keys, at = np.unique(np.stack([face, level]), axis=1, return_inverse=True)
+    at = np.asarray(at).reshape(-1)
+    s_idx = np.arange(setups, dtype=np.int64)
+    rank_h, pos_h = _draws(seed + 0x5A5A5A, keys[1][:, None] + 0 * s_idx, keys[0][:, None] * setups + s_idx,
+                           "independent", 1 << 30)
+    strata = np.argsort(np.argsort(rank_h, axis=1, kind="stable"), axis=1, kind="stable")
+    return keys, at, ndtri(np.clip((strata + pos_h) / setups, 1e-12, 1 - 1e-12))
+
+
+def _correlated_hits(p_units, cand, tri, face, level, views, seed, setups, rho, kappa, correlation):
+    """:func:`setup_hits` with a face's latents correlated between exposures (its docstring): the
+    latents drawn on the fixed exposure grid ``correlation["grid_us"]`` (each level at its
+    nearest grid point), so that a scan's draws do not depend on which other exposures are drawn
+    with it (the set cover's candidates and the plan's poses get the same)."""
+    from scipy.special import ndtri
+
+    grid = np.unique(np.asarray(correlation["grid_us"], float))
+    M = _root(exposure_correlation_matrix(grid, correlation["stops"]))
+    G = len(grid)
+    gi = grid_index(level, grid)
+    k, v = _draws(seed, cand, tri, "independent", setups)
+    # z per (face, grid exposure), stratified, mixed over the grid
+    fu, f_at = np.unique(face, return_inverse=True)
+    f_at = np.asarray(f_at).reshape(-1)
+    fk = np.repeat(fu, G)
+    gk = np.tile(np.rint(grid).astype(np.int64), len(fu))
+    _, at, Z0 = _stratified_z(seed, fk, gk, setups)
+    # _stratified_z's keys are sorted (face, level): the rows of face f are f's G grid points in order
+    Z = np.einsum("gh,fhs->fgs", M, Z0.reshape(len(fu), G, setups))            # (faces, G, S)
+    # η per (robot pose, face, grid exposure), mixed over the grid
+    pf, p_at = np.unique(np.stack([views, face]), axis=1, return_inverse=True)
+    p_at = np.asarray(p_at).reshape(-1)
+    key_c = ((np.repeat(pf[0], G) * 1_000_003 + np.tile(np.arange(G), pf.shape[1])) & 0x7FFFFFFFFFFFFFFF)
+    key_f = np.repeat(pf[1], G)
+    p = np.asarray(p_units, float) / RESOLUTION
+    out = np.empty((setups, len(p)), bool)
+    for s in range(setups):
+        eta0 = ndtri(np.clip(_draws(seed + 0xE7A000 + 7919 * s, key_c, key_f, "independent", setups)[1],
+                             1e-12, 1 - 1e-12)).reshape(-1, G)
+        eta = eta0 @ M.T                                                          # (pose-faces, G)
+        w = np.sqrt(kappa) * Z[f_at, gi, s] + np.sqrt(1.0 - kappa) * eta[p_at, gi]
+        out[s] = ((s + k) % setups + v) / setups < conditional(p, rho, w)
+    return out
+
 def setup_instance(P: sp.spmatrix, areas: np.ndarray, groups, levels: np.ndarray, rho: float, kappa: float,
                    seed: int = 0, setups: int = SETUPS, triangles: np.ndarray | None = None,
-                   per_face: int | None = PER_FACE, faces=None):
+                   per_face: int | None = PER_FACE, faces=None, views=None, exposure_correlation: dict | None = None):
     """The set-cover instance of S sampled setups (module docstring) from ``P`` (n_candidates,
     n_columns) uint8 probabilities, as :func:`instance` takes it, and ``levels`` (n_candidates,)
     each candidate's exposure level: S blocks of boolean columns, the groups repeated in each
     block with their columns offset (setup-major, the layout of :func:`vpp.planning.robust.stack`),
     so that a face's requirement must hold in every setup. ``faces``: the key of each group in
-    the draws (its face id; default its index)."""
+    the draws (its face id; default its index). ``views`` (n_candidates,) each candidate's robot
+    pose (:func:`pose_key`) and ``exposure_correlation``: as :func:`setup_hits` takes them."""
     P, areas, groups, tri_all = _sampled(P, areas, groups, triangles, seed, per_face)
     n = P.shape[1]
     key = np.full(n, -1, np.int64)
@@ -272,18 +382,37 @@ def setup_instance(P: sp.spmatrix, areas: np.ndarray, groups, levels: np.ndarray
         key[idx] = g if faces is None else int(faces[g])
     rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
     hits = setup_hits(P.data, rows, tri_all[P.indices], key[P.indices], np.asarray(levels, np.int64)[rows],
-                      seed, setups, rho, kappa)
+                      seed, setups, rho, kappa, None if views is None else np.asarray(views, np.int64)[rows],
+                      exposure_correlation)
     A = _blocks(P, hits)
     return A, np.tile(areas, setups), [(idx + s * n, r) for s in range(setups) for idx, r in groups]
 
 
 def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
-                  seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0) -> np.ndarray:
+                  seed: int = 0, setups: int = SETUPS, rho: float = 0.0, kappa: float = 0.0,
+                  views: list[int] | None = None, exposure_correlation: dict | None = None) -> np.ndarray:
     """(S, T) bool: the triangles the union of scans with these (T,) probabilities, candidate
-    indices and exposure levels covers in each sampled setup, ``faces`` every triangle's draw
-    key (face id): what :func:`setup_instance` counts for them."""
+    indices and exposure levels (and robot poses ``views``, :func:`pose_key`) covers in each
+    sampled setup, ``faces`` every triangle's draw key (face id): what :func:`setup_instance`
+    counts for them."""
     n = len(faces)
     covered = np.zeros((setups, n), bool)
+    if exposure_correlation:
+        # the scans' latents go together: drawn at once
+        units = [to_units(p) for p in probabilities]
+        tris = [np.flatnonzero(u) for u in units]
+        if not any(len(t) for t in tris):
+            return covered
+        rep = [len(t) for t in tris]
+        tri = np.concatenate(tris)
+        hits = setup_hits(np.concatenate([u[t] for u, t in zip(units, tris)]),
+                          np.repeat(np.asarray(candidates, np.int64), rep), tri, np.asarray(faces)[tri],
+                          np.repeat(np.asarray(levels, np.int64), rep), seed, setups, rho, kappa,
+                          None if views is None else np.repeat(np.asarray(views, np.int64), rep),
+                          exposure_correlation)
+        for s_ in range(setups):
+            covered[s_, tri[hits[s_]]] = True
+        return covered
     for p, c, lv in zip(probabilities, candidates, levels):
         units = to_units(p)
         tri = np.flatnonzero(units)
@@ -310,7 +439,8 @@ def face_setup_shares(covered: np.ndarray, faces: np.ndarray, areas: np.ndarray,
 
 def holdout_setups(probabilities: list[np.ndarray], candidates: list[int], levels: list[int], faces: np.ndarray,
                areas: np.ndarray, requirements: dict, within: np.ndarray, seed: int, setups: int = HOLDOUT_SETUPS,
-               rho: float = 0.0, kappa: float = 0.0) -> dict:
+               rho: float = 0.0, kappa: float = 0.0, views: list[int] | None = None,
+               exposure_correlation: dict | None = None) -> dict:
     """A plan's scans (their (T,) probabilities, candidate keys and exposure levels) checked in
     ``setups`` sampled setups of the draws of ``seed``: per face of ``requirements`` ({face:
     required share}, each face's share over its triangles in ``within``), the share of the setups
@@ -318,7 +448,7 @@ def holdout_setups(probabilities: list[np.ndarray], candidates: list[int], level
     first-time-right estimate under the model)."""
     within = np.asarray(within, bool)
     cov = setup_covered([np.asarray(p, float) * within for p in probabilities], candidates, levels, faces, seed,
-                        setups, rho, kappa)
+                        setups, rho, kappa, views, exposure_correlation)
     shares = face_setup_shares(cov, faces, areas, within, sorted(requirements))
     ok = np.ones(setups, bool)
     per = {}

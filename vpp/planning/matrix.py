@@ -159,7 +159,7 @@ def face_coverage(part: Part, covered: np.ndarray, faces, within: np.ndarray | N
 
 
 def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: int,
-                  cost: np.ndarray | None = None):
+                  cost: np.ndarray | None = None, largest_only: bool = False):
     """Rows for scanning one robot pose at several exposures (multiple-exposure mode, as the
     Gocator's firmware offers it): for every view, each set of 2..``per_pose`` of its exposures
     becomes one more row, the union of those exposures' rows (an element of the set cover is one
@@ -171,6 +171,11 @@ def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: i
     ``members[r]`` the candidate indices of row r, in ascending exposure (a 1-tuple for the first
     ``len(candidates)`` rows); ``cost_all`` the sum of the members' costs (a tie-break that
     makes a single exposure preferred wherever it suffices), None when ``cost`` is None.
+
+    With ``largest_only`` a view gets only its sets of the largest size (min(``per_pose``, its
+    exposures)): for a planner that never trims a chosen pose's exposures (sampled setups, where
+    each exposure is another chance) the smaller sets are dominated and would only cost rows: seven
+    exposures give 120 sets of 2..7 a view, and one of 7.
     """
     from itertools import combinations
 
@@ -179,8 +184,10 @@ def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: i
     if per_pose > 1:
         for view, idx in views_of(candidates).items():
             idx = sorted(idx, key=lambda i: candidates[i].exposure_us)
-            for k in range(2, min(per_pose, len(idx)) + 1):
-                members.extend(combinations(idx, k))
+            top = min(per_pose, len(idx))
+            for k in range(top if largest_only else 2, top + 1):
+                if k >= 2:
+                    members.extend(combinations(idx, k))
     extra = members[len(candidates):]
     if not extra:
         return A, members, None if cost is None else np.asarray(cost, float)

@@ -179,7 +179,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     :data:`vpp.planning.expected.SETUPS`) setups sampled from the model's calibrated probabilities
     and the setup spread its checkpoint carries (``meta["setup_spread"]``, fitted by
     ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
-    from vpp.planning.expected import PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, sampled_mask, setup_instance
+    from vpp.planning.expected import (PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, pose_key, sampled_mask,
+                                       setup_instance)
     from vpp.planning.setcover import group_coverage, most_blocks, scan_order, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
@@ -203,7 +204,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             raise ValueError(f"learned_setups must be at least 1, got {n_setups}")
         if robust:
             raise ValueError("--learned-objective setups samples its own setups: not with --robust")
-        setups = {"seed": seed, "setups": n_setups, "rho": float(spread["rho"]), "kappa": float(spread["kappa"])}
+        setups = {"seed": seed, "setups": n_setups, "rho": float(spread["rho"]), "kappa": float(spread["kappa"]),
+                  # between exposures, measured (vpp calibrate); absent: independent
+                  "exposure_correlation": spread.get("exposure_correlation")}
     graded = expected or setups        # the learned model's probabilities, not its decisions
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
@@ -241,7 +244,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             P_learned = A
             A, areas_A, groups_A = setup_instance(A, areas, groups, [int(round(c.exposure_us)) for c in cands],
                                                   setups["rho"], setups["kappa"], seed, setups["setups"],
-                                                  triangles=roi_idx, faces=group_faces, per_face=SETUP_PER_FACE)
+                                                  triangles=roi_idx, faces=group_faces, per_face=SETUP_PER_FACE,
+                                                  views=[pose_key(c.T_part_scanner) for c in cands],
+                                                  exposure_correlation=setups["exposure_correlation"])
         else:
             areas_A, groups_A = areas, groups
         # a face that no candidate set can give its requirement is planned for the most it can
@@ -265,7 +270,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         cost_opt = cost[rows]
         search = exclusive = None
         if exposures_per_pose > 1 and coverage != "fov":
-            A_opt, sets, cost_opt = exposure_sets(A_opt, [cands[i] for i in rows], exposures_per_pose, cost_opt)
+            A_opt, sets, cost_opt = exposure_sets(A_opt, [cands[i] for i in rows], exposures_per_pose, cost_opt,
+                                                  largest_only=bool(setups))
             members = [tuple(int(rows[m]) for m in mem) for mem in sets]
             # one set per robot pose (at most N exposures there), so a smaller set of a view is
             # dominated by any larger one containing it: not searched, only swapped to when cheaper
@@ -274,7 +280,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             if setups:
                 # in sampled setups every exposure of a chosen pose is kept (no swap to a smaller
                 # set): an exposure costs no robot motion, and the setups the plan was not made with
-                # each get its chance (κ = 0 between exposures; measured, benchmarks/RESULTS.md)
+                # each get its chance (measured: two exposures three or more stops apart are anti-
+                # correlated, the one saves the other; benchmarks/RESULTS.md, session 15)
                 cost_opt = None
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
                     time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
@@ -324,6 +331,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
                 solver["learned_setups"] = {
                     "setups": setups["setups"], "rho": setups["rho"], "kappa": setups["kappa"],
+                    "exposure_correlation": setups["exposure_correlation"],
                     # the plan's own estimate: the sampled setups in which it meets every face
                     "met": int(_met(A_opt, areas_opt, groups_opt, chosen, len(groups), redundancy)[1].sum())}
         if robust_info is not None:
@@ -384,7 +392,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
 
         solver["learned_setups"]["holdout"] = holdout_setups(
             probs, [q.candidate for q in poses], [int(round(q.exposure_us)) for q in poses], part.face_ids, part.areas,
-            req, sample, seed + 1_000_003, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
+            req, sample, seed + 1_000_003, HOLDOUT_SETUPS, setups["rho"], setups["kappa"],
+            [pose_key(q.T_part_scanner) for q in poses], setups["exposure_correlation"])
         say(f"sampled setups: the plan meets every face in {solver['learned_setups']['holdout']['met']:.0%} of "
             f"{HOLDOUT_SETUPS} setups it was not made with")
         if tradeoff_scans and max_poses is None:
@@ -590,7 +599,7 @@ def _setups_tradeoff(part: Part, cands: list, P, roi_idx: np.ndarray, plans, req
     poses, scans, sampled setups met of ``setups["setups"]``, and the share of the hold-out setups
     in which it meets every face (its first-time-right estimate under the model). ``P``: the
     (n_candidates, n_roi) uint8 calibrated probabilities of the coverage matrix."""
-    from vpp.planning.expected import HOLDOUT_SETUPS, RESOLUTION, holdout_setups
+    from vpp.planning.expected import HOLDOUT_SETUPS, RESOLUTION, holdout_setups, pose_key
 
     out = []
     for scans, met in plans:
@@ -600,7 +609,8 @@ def _setups_tradeoff(part: Part, cands: list, P, roi_idx: np.ndarray, plans, req
             p[roi_idx] = P[int(c)].toarray().ravel() / RESOLUTION
             probs.append(p)
         h = holdout_setups(probs, list(scans), [int(round(cands[c].exposure_us)) for c in scans], part.face_ids,
-                           part.areas, req, within, seed, HOLDOUT_SETUPS, setups["rho"], setups["kappa"])
+                           part.areas, req, within, seed, HOLDOUT_SETUPS, setups["rho"], setups["kappa"],
+                           [pose_key(cands[c].T_part_scanner) for c in scans], setups["exposure_correlation"])
         out.append({"poses": len({cands[c].view for c in scans}), "scans": len(scans), "setups_met": int(met),
                     "holdout": h["met"]})
     return out
@@ -631,7 +641,7 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
     share over the triangles of ``within``, the sample that stands for it), as the set cover
     requires it of every setup. ``probabilities``: the poses' calibrated probabilities
     (:func:`pose_probabilities`), when already known."""
-    from vpp.planning.expected import face_setup_shares, setup_covered, union_share
+    from vpp.planning.expected import face_setup_shares, pose_key, setup_covered, union_share
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
     from vpp.simulation.config import ScanConfig
@@ -659,7 +669,7 @@ def predicted_coverage(part: Part, scanner: Scanner, poses: list[PlannedPose], s
                           else np.zeros(part.n_triangles))
     if "learned" in out and predictor is not None and setups:
         cov = setup_covered(probs, [p.candidate for p in poses], [int(round(p.exposure_us)) for p in poses],
-                            part.face_ids, **setups)
+                            part.face_ids, views=[pose_key(p.T_part_scanner) for p in poses], **setups)
         worst = np.zeros(part.n_triangles, bool)
         shares = face_setup_shares(cov, part.face_ids, part.areas, within)
         for f in np.unique(part.face_ids):      # a face outside ``within``: its first setup
