@@ -610,7 +610,7 @@ def _setups_tradeoff(part: Part, cands: list, P, roi_idx: np.ndarray, plans, req
             probs.append(p)
         h = holdout_setups(probs, list(scans), [int(round(cands[c].exposure_us)) for c in scans], part.face_ids,
                            part.areas, req, within, seed, HOLDOUT_SETUPS, setups["rho"], setups["kappa"],
-                           [pose_key(cands[c].T_part_scanner) for c in scans], setups["exposure_correlation"])
+                           [pose_key(cands[c].T_part_scanner) for c in scans], setups.get("exposure_correlation"))
         out.append({"poses": len({cands[c].view for c in scans}), "scans": len(scans), "setups_met": int(met),
                     "holdout": h["met"]})
     return out
