@@ -400,11 +400,15 @@ def test_correlated_draws_of_a_scan_do_not_depend_on_the_others_drawn_with_it():
     every = setup_covered([p_units / 250.0] * 4, [c for c, _, _ in scans], [e for _, e, _ in scans], face, seed=2,
                           setups=30, rho=0.9, kappa=0.4, views=[v for *_, v in scans],
                           exposure_correlation=EXPO_CORR)
-    union = np.zeros_like(every)
-    for c, e, v in scans:
-        union |= setup_covered([p_units / 250.0], [c], [e], face, seed=2, setups=30, rho=0.9, kappa=0.4, views=[v],
-                               exposure_correlation=EXPO_CORR)
+    n = len(tri)
+    at_once = setup_hits(np.tile(p_units, 4), np.repeat([c for c, _, _ in scans], n), np.tile(tri, 4),
+                         np.tile(face, 4), np.repeat([e for _, e, _ in scans], n), seed=2, setups=30, rho=0.9,
+                         kappa=0.4, views=np.repeat([v for *_, v in scans], n), exposure_correlation=EXPO_CORR)
+    union = at_once.reshape(30, 4, n).any(axis=1)
     np.testing.assert_array_equal(every, union)
+    alone = setup_hits(p_units, np.full(n, 2), tri, face, np.full(n, 2000), seed=2, setups=30, rho=0.9, kappa=0.4,
+                       views=np.full(n, views[1]), exposure_correlation=EXPO_CORR)
+    np.testing.assert_array_equal(alone, at_once[:, 2 * n:3 * n])
     assert 0.1 < every.mean() < 0.99
     with pytest.raises(ValueError, match="robot pose"):
         setup_hits(p_units, np.zeros(len(tri)), tri, face, np.full(len(tri), 1000), exposure_correlation=EXPO_CORR)

@@ -347,6 +347,8 @@ def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = Fals
             raise ValueError("keep_spread keeps the checkpoint's map, ρ and κ (keep_map, a checkpoint fitted "
                              "before) and fits the correlation between exposures on scans of one setup")
         cal, spread = ck.meta.get("calibration"), old
+        if not cal or not cal.get("p"):
+            raise ValueError(f"{model_path}: no probability map to keep")
     else:
         samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28))
         if not samples:
@@ -359,8 +361,6 @@ def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = Fals
         spread = fit_setup_spread(face_pairs(prob, samples, cal))
         spread["scans"] = len(samples)
         say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
-    if not cal or not cal.get("p"):
-        raise ValueError(f"{model_path}: no probability map to keep (calibrate without keep_map)")
     if one_setup_files:
         one = load_samples(sorted(map(str, one_setup_files)), ck.meta.get("voxel_size", 0.28))
         p1 = probability_samples(ck.model, ck.normalizer, one, ck.meta.get("group", 5))

@@ -365,6 +365,7 @@ def _correlated_hits(p_units, cand, tri, face, level, views, seed, setups, rho, 
         out[s] = ((s + k) % setups + v) / setups < conditional(p, rho, w)
     return out
 
+
 def setup_instance(P: sp.spmatrix, areas: np.ndarray, groups, levels: np.ndarray, rho: float, kappa: float,
                    seed: int = 0, setups: int = SETUPS, triangles: np.ndarray | None = None,
                    per_face: int | None = PER_FACE, faces=None, views=None, exposure_correlation: dict | None = None):
@@ -397,27 +398,14 @@ def setup_covered(probabilities: list[np.ndarray], candidates: list[int], levels
     counts for them."""
     n = len(faces)
     covered = np.zeros((setups, n), bool)
-    if exposure_correlation:
-        # the scans' latents go together: drawn at once
-        units = [to_units(p) for p in probabilities]
-        tris = [np.flatnonzero(u) for u in units]
-        if not any(len(t) for t in tris):
-            return covered
-        rep = [len(t) for t in tris]
-        tri = np.concatenate(tris)
-        hits = setup_hits(np.concatenate([u[t] for u, t in zip(units, tris)]),
-                          np.repeat(np.asarray(candidates, np.int64), rep), tri, np.asarray(faces)[tri],
-                          np.repeat(np.asarray(levels, np.int64), rep), seed, setups, rho, kappa,
-                          None if views is None else np.repeat(np.asarray(views, np.int64), rep),
-                          exposure_correlation)
-        for s_ in range(setups):
-            covered[s_, tri[hits[s_]]] = True
-        return covered
-    for p, c, lv in zip(probabilities, candidates, levels):
+    # a scan's draws do not depend on the scans drawn with it (setup_hits): one at a time
+    for j, (p, c, lv) in enumerate(zip(probabilities, candidates, levels)):
         units = to_units(p)
         tri = np.flatnonzero(units)
         covered[:, tri] |= setup_hits(units[tri], np.full(len(tri), int(c)), tri, np.asarray(faces)[tri],
-                                      np.full(len(tri), int(lv)), seed, setups, rho, kappa)
+                                      np.full(len(tri), int(lv)), seed, setups, rho, kappa,
+                                      None if views is None else np.full(len(tri), int(views[j])),
+                                      exposure_correlation)
     return covered
 
 
