@@ -153,7 +153,14 @@ def test_vpp_plan_exposures_option(tmp_path, box, capsys):
     assert d["poses"] and {p["exposure_us"] for p in d["poses"]} == {3000.0}
     bad = tmp_path / "bad"
     assert main(["plan", str(mesh), "--roi", str(roi), "--exposures", "1000", "90000", "--out", str(bad), "-q"]) == 2
-    assert "90000" in capsys.readouterr().err and not bad.exists()
+    err = capsys.readouterr().err
+    assert "90000" in err and "exposure range" in err and len(err.strip().splitlines()) == 1 and not bad.exists()
+    # the library call is refused the same way (the check is the candidates')
+    from vpp.errors import ConfigError
+
+    roi_obj = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}, box)
+    with pytest.raises(ConfigError, match="90000"):
+        plan(box, roi_obj, Scanner.preset(), coverage="fov", candidate_options=dict(OPTS, exposures_us=(90000.0,)))
 
 
 def test_vpp_plan_bad_roi(tmp_path):

@@ -209,14 +209,9 @@ def cmd_plan(args) -> int:
         raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
-    candidate_options = None
-    if args.exposures is not None:
-        lo, hi = scanner.sensor.exposure_range_us
-        bad = [e for e in args.exposures if not lo <= e <= hi]
-        if bad:
-            raise ConfigError(f"--exposures {bad} µs outside the scanner's exposure range [{lo:g}, {hi:g}] µs "
-                              f"({args.scanner or 'the default scanner'})")
-        candidate_options = {"exposures_us": tuple(sorted(set(float(e) for e in args.exposures)))}
+    # the candidates' exposures (generate_candidates checks them against the scanner's range)
+    candidate_options = (None if args.exposures is None
+                         else {"exposures_us": tuple(sorted(set(float(e) for e in args.exposures)))})
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)

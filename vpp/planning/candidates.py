@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vpp.errors import ConfigError
 from vpp.simulation.config import ScanConfig, look_at
 from vpp.simulation.linalg import transform
 from vpp.simulation.part import Part
@@ -160,9 +161,13 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
         standoffs = tuple(vol.near + f * (vol.far - vol.near) for f in (0.35, 0.65))
     if normal_standoffs is None:
         normal_standoffs = (vol.middle,)
+    lo, hi = scanner.sensor.exposure_range_us
     if exposures_us is None:
-        lo, hi = scanner.sensor.exposure_range_us
         exposures_us = tuple(sorted({float(np.clip(e, lo, hi)) for e in EXPOSURES_US}))
+    bad = [float(e) for e in exposures_us if not lo <= e <= hi]
+    if bad:
+        raise ConfigError(f"candidate exposures {', '.join(f'{e:g}' for e in bad)} µs are outside the exposure "
+                          f"range [{lo:g}, {hi:g}] µs of the scanner {scanner.name!r}")
     idx = np.flatnonzero(roi_mask)
     if len(idx) == 0:
         return []
