@@ -163,6 +163,27 @@ def test_vpp_plan_exposures_option(tmp_path, box, capsys):
         plan(box, roi_obj, Scanner.preset(), coverage="fov", candidate_options=dict(OPTS, exposures_us=(90000.0,)))
 
 
+def test_vpp_plan_cap_views_option(tmp_path, box, capsys):
+    """--cap-views sets the candidate views on the sphere cap: each is offered at two standoffs
+    and two rolls, so the FOV-only candidates grow by four per view more (none of the box's
+    collide), and a count below one is refused by name with nothing written."""
+    mesh = tmp_path / "box.ply"
+    write_mesh_ply(mesh, box.vertices, box.triangles, box.face_ids)
+    roi = tmp_path / "roi.json"
+    roi.write_text(json.dumps({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}))
+    counts = {}
+    for n in (5, 12):
+        out = tmp_path / f"plan{n}"
+        assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--cap-views", str(n), "--no-robot",
+                     "--out", str(out), "-q"]) == 0
+        counts[n] = json.loads((out / "plan.json").read_text())["solver"]["candidates"]
+    assert counts[12] - counts[5] == 4 * 7
+    bad = tmp_path / "bad"
+    assert main(["plan", str(mesh), "--roi", str(roi), "--cap-views", "0", "--out", str(bad), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "--cap-views" in err and len(err.strip().splitlines()) == 1 and not bad.exists()
+
+
 def test_vpp_plan_bad_roi(tmp_path):
     roi = tmp_path / "roi.json"
     roi.write_text(json.dumps({"specs": [{"name": "x", "type": "flatness", "faces": [999]}]}))

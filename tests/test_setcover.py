@@ -497,15 +497,17 @@ def test_most_blocks_equals_brute_force_when_the_beam_holds_every_plan(rng):
         groups = [(idx + b * 30, r) for b in range(blocks) for idx, r in base]
         labels = np.arange(n_c) // 2 if trial % 2 else None
         unmet = solve(A, areas, groups).unmet
-        wide = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=10_000)
-        narrow = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=2)
-        for size, (chosen, met) in enumerate(wide, 1):
+        wide = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=10_000, exhaustive=False)
+        narrow = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=2, exhaustive=False)
+        for size, (chosen, met, exact) in enumerate(wide, 1):
+            assert not exact
             subsets = [s for s in itertools.combinations(range(n_c), size)
                        if labels is None or len(set(labels[list(s)])) == size]
             best = max(_blocks_met(A, areas, groups, s, blocks, unmet) for s in subsets)
             assert len(chosen) == size and met == best == _blocks_met(A, areas, groups, chosen, blocks, unmet), trial
             if size <= len(narrow):
                 assert narrow[size - 1][1] <= best, trial
+                assert not narrow[size - 1][2]
             tried += 1
         # it stops at the first size that meets every block, or when no candidate is left
         assert wide[-1][1] == blocks or len(wide) == (n_c if labels is None else len(set(labels))), trial
@@ -518,3 +520,78 @@ def test_most_blocks_refuses_unequal_blocks():
     A = np.ones((2, 3), bool)
     with pytest.raises(ValueError, match="equal blocks"):
         most_blocks(A, np.ones(3), [(np.array([0]), 0.5)] * 3, 2, 2)
+
+
+def test_exhaustive_blocks_equals_brute_force(rng, monkeypatch):
+    """Every plan of 1–3 candidates searched: the most blocks met equals brute force over all
+    subsets (one candidate per label under ``exclusive``, only ``search`` candidates when given),
+    the plan meets what it claims, and, without costs, it is the plan a beam wide enough to hold
+    every plan picks (the same ranking: blocks, then shortfall, then indices). A small chunk runs
+    the batched pair products over several slices."""
+    import itertools
+
+    import vpp.planning.setcover as sc
+
+    monkeypatch.setattr(sc, "CHUNK", 3)
+    tried = 0
+    for trial in range(30):
+        n_c = int(rng.integers(4, 11))
+        blocks = int(rng.integers(2, 5))
+        A, areas, base = random_instance(rng, n_c=n_c, n_t=30)
+        A = np.hstack([A] + [rng.random(A.shape) < 0.4 for _ in range(blocks - 1)])
+        areas = np.tile(areas, blocks)
+        groups = [(idx + b * 30, r) for b in range(blocks) for idx, r in base]
+        labels = np.arange(n_c) // 2 if trial % 3 == 1 else None
+        search = (rng.random(n_c) < 0.8) if trial % 3 == 2 else None
+        unmet = solve(A, areas, groups).unmet
+        pool = range(n_c) if search is None else np.flatnonzero(search)
+        wide = sc.most_blocks(A, areas, groups, blocks, 3, search=search, exclusive=labels, beam=10_000,
+                              exhaustive=False)
+        for size in (1, 2, 3):
+            subsets = [s for s in itertools.combinations(pool, size)
+                       if labels is None or len(set(labels[list(s)])) == size]
+            got = sc.exhaustive_blocks(A, areas, groups, blocks, size, search=search, exclusive=labels)
+            if not subsets:
+                assert got is None
+                continue
+            best = max(_blocks_met(A, areas, groups, s, blocks, unmet) for s in subsets)
+            chosen, met = got
+            assert len(chosen) == size and met == best == _blocks_met(A, areas, groups, chosen, blocks, unmet), trial
+            assert search is None or all(search[chosen])
+            assert labels is None or len(set(labels[chosen])) == size
+            if size <= len(wide):
+                assert wide[size - 1][0] == chosen, trial
+            # asking for more than the best: nothing
+            assert sc.exhaustive_blocks(A, areas, groups, blocks, size, search=search, exclusive=labels,
+                                        at_least=best + 1) is None
+            tried += 1
+    assert tried >= 60
+
+
+def test_most_blocks_searches_small_sizes_exhaustively(rng):
+    """With the exhaustive search a one-plan beam finds, for sizes 1–3, what brute force finds
+    (and says so); without it, the same beam falls short on some of these instances."""
+    import itertools
+
+    from vpp.planning.setcover import most_blocks
+
+    short = 0
+    for trial in range(30):
+        n_c = 9
+        blocks = 4
+        A, areas, base = random_instance(rng, n_c=n_c, n_t=24)
+        A = np.hstack([A] + [rng.random(A.shape) < 0.35 for _ in range(blocks - 1)])
+        areas = np.tile(areas, blocks)
+        groups = [(idx + b * 24, r) for b in range(blocks) for idx, r in base]
+        unmet = solve(A, areas, groups).unmet
+        exact = most_blocks(A, areas, groups, blocks, 4, beam=1)
+        beam = most_blocks(A, areas, groups, blocks, 4, beam=1, exhaustive=False)
+        for size, (chosen, met, is_exact) in enumerate(exact, 1):
+            assert is_exact == (size <= 3)
+            assert met == _blocks_met(A, areas, groups, chosen, blocks, unmet)
+            if size <= 3:
+                assert met == max(_blocks_met(A, areas, groups, s, blocks, unmet)
+                                  for s in itertools.combinations(range(n_c), size)), trial
+                if size <= len(beam):
+                    short += beam[size - 1][1] < met
+    assert short >= 1

@@ -210,8 +210,14 @@ def cmd_plan(args) -> int:
     if args.workers < 1:
         raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
     # the candidates' exposures (generate_candidates checks them against the scanner's range)
-    candidate_options = (None if args.exposures is None
-                         else {"exposures_us": tuple(sorted(set(float(e) for e in args.exposures)))})
+    candidate_options = {}
+    if args.exposures is not None:
+        candidate_options["exposures_us"] = tuple(sorted(set(float(e) for e in args.exposures)))
+    if args.cap_views is not None:
+        if args.cap_views < 1:
+            raise ConfigError(f"--cap-views must be ≥ 1, got {args.cap_views}")
+        candidate_options["n_cap"] = int(args.cap_views)
+    candidate_options = candidate_options or None
     from vpp.simulation.terms import load_terms
 
     terms = load_terms(args.terms)
@@ -518,6 +524,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exposures", type=float, nargs="+", default=None, metavar="US",
                    help="the candidates' exposures, µs (default 250 1000 4000 16000; FOV-only: the scanner's "
                         "default exposure)")
+    p.add_argument("--cap-views", type=int, default=None, metavar="N",
+                   help="candidate views on the sphere cap around the ROI, each at two standoffs and two "
+                        "rolls (default 30; more: a denser search, a slower plan)")
     p.add_argument("--time-limit", type=float, default=60.0, help="ILP time limit, s (default 60)")
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="processes for the simulated or learned coverage matrix and the what-if scans "

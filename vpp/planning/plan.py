@@ -45,7 +45,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -181,7 +181,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
     from vpp.planning.expected import (PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, pose_key, sampled_mask,
                                        setup_instance)
-    from vpp.planning.setcover import group_coverage, most_blocks, scan_order, solve
+    from vpp.planning.setcover import _objective_weights, group_coverage, most_blocks, scan_order, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
         raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
@@ -292,10 +292,33 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             # fewer poses than the optimum: for each count, the plan that meets every face in the
             # most setups (a beam search), the price of a pose in first-time-right
             sizes = len(chosen) - 1 if max_poses is None else min(len(chosen) - 1, max_poses)
+            t_search = time.perf_counter()
             tradeoff = most_blocks(A_opt, areas_opt, groups_opt, blocks, sizes, cost=cost_opt, search=search,
                                    exclusive=exclusive, redundancy=redundancy)
+            t_search = time.perf_counter() - t_search
             # each as its scans (candidate indices) and the sampled setups it meets
-            tradeoff_scans = [([i for j in sel for i in members[j]], met) for sel, met in tradeoff]
+            tradeoff_scans = [([i for j in sel for i in members[j]], met) for sel, met, _ in tradeoff]
+            searched = [(len(t[0]), t[1]) for t in tradeoff if t[2]]
+            if searched:
+                say("exhaustive search: " + ", ".join(f"every {k}-pose plan meets at most {m}" for k, m in searched)
+                    + f" of the {blocks} setups ({t_search:.0f} s with the beam of larger sizes)")
+            sel, met, exact = tradeoff[-1]
+            if met == blocks and len(sel) < len(chosen):
+                # every plan of that size searched: one meets every setup with fewer poses than
+                # the set cover's incumbent (the ILP stopped at its time limit or at greedy)
+                say(f"a {len(sel)}-pose plan meets every setup (every plan of that size searched), "
+                    f"where the set cover stopped at {len(chosen)}")
+                chosen = scan_order(sel, positions[[m[0] for m in members]])
+                obj = float(_objective_weights(cost_opt, len(members))[chosen].sum())
+                res = replace(res, chosen=chosen, status="exhaustive", objective=obj, gap=0.0, bound=obj,
+                              coverage=group_coverage(A_opt, areas_opt, groups_opt, chosen, redundancy))
+                tradeoff, tradeoff_scans = tradeoff[:-1], tradeoff_scans[:-1]
+            elif exact and len(sel) == len(chosen) - 1 and met < blocks and res.gap > 0:
+                # no plan one pose smaller meets every setup, nor, a fortiori, any smaller one:
+                # the incumbent's size is the optimum, proved by the search
+                bound = max(float(res.bound), float(len(chosen)))
+                res = replace(res, status=f"{res.status}, optimal by exhaustive search", bound=bound,
+                              gap=max(0.0, (res.objective - bound) / res.objective))
         if max_poses is not None and len(chosen) > max_poses:
             # Keep the max_poses of the optimum that together meet the most requirements
             # (greedy on the optimum's own poses), in their scanning order; under --robust, first
@@ -467,8 +490,6 @@ def placed(part: Part, robot):
     placement = None if robot is None else np.array(robot.T_base_part, float)
     if robot is None or np.allclose(robot.T_base_part[:3, :3], np.eye(3), atol=1e-12):
         return part, robot, None, placement
-    from dataclasses import replace
-
     from vpp.simulation.linalg import transform
 
     turn = np.eye(4)

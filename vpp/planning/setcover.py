@@ -673,10 +673,132 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np
 #: instance (40 setups, 155 robot poses of four exposures, 45k elements): widths 30 and 100 find
 #: the same counts for sizes 1–6, in 12 s and 61 s (beside a benchmark on the other core).
 BEAM = 30
+#: Plan sizes up to which :func:`most_blocks` also searches every plan (:func:`exhaustive_blocks`)
+#: when the pool's plans of that size number at most :data:`EXHAUSTIVE_PLANS`.
+EXHAUSTIVE_SIZE = 3
+EXHAUSTIVE_PLANS = 12_000_000
+#: Second candidates per batched product in :func:`exhaustive_blocks` (bounds its memory).
+CHUNK = 48
+
+
+def _group_tensor(model: _Model, pool: np.ndarray):
+    """(G (n_a, n_pool, L) float64 whether each pool candidate covers each of the active groups'
+    elements, Wg (n_a, L) their areas, act (n_a,) the active groups' indices): each active group's
+    elements padded to the longest (area 0)."""
+    act = np.flatnonzero(model.active)
+    W = model.W[act].tocsr()
+    L = max(1, int(np.diff(W.indptr).max(initial=0)))
+    D = model.B[pool].toarray()                                # (n_pool, n_e) bool
+    G = np.zeros((len(act), len(pool), L), np.float64)
+    Wg = np.zeros((len(act), L), np.float64)
+    for i in range(len(act)):
+        e = W.indices[W.indptr[i]:W.indptr[i + 1]]
+        G[i, :, :len(e)] = D[:, e]
+        Wg[i, :len(e)] = W.data[W.indptr[i]:W.indptr[i + 1]]
+    return G, Wg, act
+
+
+def exhaustive_blocks(A, areas, groups, blocks: int, size: int, cost=None, search=None, exclusive=None,
+                      model: _Model | None = None, at_least: int = 0) -> tuple[list[int], int] | None:
+    """The plan of ``size`` (1–3) candidates that meets every requirement in the most blocks,
+    by evaluating every plan of that size (one per label of ``exclusive``; only ``search``
+    candidates when given): the exact answer :func:`most_blocks`'s beam approximates, ranked as
+    the beam ranks (blocks met, then the summed relative shortfall, then ``cost``, then the
+    candidates' indices). Redundancy 1 only.
+
+    The union of two or three candidates' coverage of a group is computed by inclusion–exclusion,
+    its pair terms one batched matrix product per group (every pair at once), so that the stair's
+    155 robot poses under 40 sampled setups are searched in seconds (C(155, 3) = 608 685 plans).
+    Triples are enumerated by their first candidate ``a``: a first candidate whose bound (its own
+    coverage plus the two largest gains any other candidate could add, group by group) meets
+    fewer than the best blocks found so far, or than ``at_least``, is skipped, which the bound
+    makes safe. Returns ``(chosen ascending, blocks met)``, or None when no plan of that size
+    exists or none meets ``at_least`` blocks."""
+    if size not in (1, 2, 3):
+        raise ValueError(f"exhaustive_blocks: size must be 1, 2 or 3, got {size}")
+    A, areas, groups, cost = _check(A, areas, groups, cost)
+    if blocks < 1 or len(groups) % blocks:
+        raise ValueError(f"exhaustive_blocks: {len(groups)} groups do not make {blocks} equal blocks")
+    if model is None:
+        model = _reduce(A, areas, groups, True, 1)
+    n_c = A.shape[0]
+    pool = np.arange(n_c) if search is None else np.flatnonzero(np.asarray(search, bool))
+    n = len(pool)
+    if n < size:
+        return None
+    labels = None if exclusive is None else np.asarray(exclusive, np.int64)[pool]
+    tie = np.zeros(n) if cost is None else np.asarray(cost, float)[pool] / (float(np.max(cost)) + 1.0) * 1e-6
+    n_g = len(groups)
+    per = n_g // blocks
+    G, Wg, act = _group_tensor(model, pool)
+    req = model.required[act]
+    scale = 1.0 / np.maximum(req, 1e-300)
+    block_of = act // per                                        # a block with no active group: always met
+    s1 = np.einsum("gnl,gl->ng", G, Wg)                          # (n, n_a) one candidate's area per group
+    best: tuple | None = None                                    # (score, -tie, chosen, met)
+
+    def offer(score, met, chosen_pool):                         # score: less the plan's tie-break
+        nonlocal best
+        key = (float(score), tuple(-int(pool[j]) for j in chosen_pool))
+        if best is None or key > best[0]:
+            best = (key, sorted(int(pool[j]) for j in chosen_pool), int(met))
+
+    def rank(got):                                               # (..., n_a) → met, score
+        ok = got >= req
+        met_b = np.ones(got.shape[:-1] + (blocks,), bool)
+        for b in np.unique(block_of):
+            met_b[..., b] = ok[..., block_of == b].all(axis=-1)
+        met = met_b.sum(axis=-1)
+        short = (np.maximum(req - got, 0.0) * scale).sum(axis=-1)
+        return met, met * (n_g + 1.0) - short
+
+    if size == 1:
+        met, score = rank(s1)
+        i = int(np.argmax(score - tie))
+        offer(score[i] - tie[i], met[i], (i,))
+    for a in range(n - size + 1) if size > 1 else ():
+        rest = np.arange(a + 1, n)
+        if labels is not None and labels[a] >= 0:
+            rest = rest[labels[rest] != labels[a]]
+        if len(rest) < size - 1:
+            continue
+        wa = Wg * (1.0 - G[:, a, :])                             # the areas a leaves uncovered
+        Gr = G[:, rest, :]
+        gain = np.einsum("gnl,gl->ng", Gr, wa)                   # (m, n_a) each one's gain given a
+        top = np.sort(gain, axis=0)[::-1][:size - 1].sum(axis=0)
+        bound_met, _ = rank(s1[a] + top)
+        if bound_met < max(int(at_least), best[2] if best is not None else 0):
+            continue                                             # no plan starting with a can tie
+        if size == 2:
+            met, score = rank(s1[a] + gain)
+            score = score - tie[a] - tie[rest]
+            i = int(np.argmax(score))
+            offer(score[i], met[i], (a, rest[i]))
+            continue
+        m = len(rest)
+        lr = None if labels is None else labels[rest]
+        Grw = Gr * wa[:, None, :]
+        for lo in range(0, m - 1, CHUNK):
+            hi = min(m, lo + CHUNK)
+            # the area both of a pair cover among what a leaves, per group, every pair at once
+            both = np.matmul(Grw[:, lo:hi, :], np.swapaxes(Gr, 1, 2))       # (n_a, h, m)
+            got = (s1[a][None, None, :] + gain[lo:hi, None, :] + gain[None, :, :]
+                   - np.moveaxis(both, 0, -1))
+            met, score = rank(got)
+            valid = np.arange(lo, hi)[:, None] < np.arange(m)[None, :]
+            if lr is not None:
+                valid &= ~((lr[lo:hi, None] == lr[None, :]) & (lr[lo:hi, None] >= 0))
+            score = np.where(valid, score - tie[a] - tie[rest][lo:hi, None] - tie[rest][None, :], -np.inf)
+            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+            if np.isfinite(score[i, j]):
+                offer(score[i, j], met[i, j], (a, rest[lo + i], rest[j]))
+    if best is None or best[2] < at_least:
+        return None
+    return best[1], best[2]
 
 
 def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=None, exclusive=None,
-                redundancy: int = 1, beam: int = BEAM) -> list[tuple[list[int], int]]:
+                redundancy: int = 1, beam: int = BEAM, exhaustive: bool = True) -> list[tuple[list[int], int, bool]]:
     """For each plan size k = 1..``max_size``, a plan of k candidates that meets every
     requirement in as many *blocks* as it can: the trade-off between poses and first-time-right
     of a set cover over scenarios (the what-if setups of :mod:`vpp.planning.robust`, the sampled
@@ -692,8 +814,14 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
     (the tests check it against brute force); narrower, a heuristic whose answer is a lower bound
     on what the best plan of that size meets.
 
-    Returns one ``(chosen, blocks_met)`` per size, chosen ascending; it stops early at the first
-    size that meets every block (or when no candidate can be added).
+    Sizes up to :data:`EXHAUSTIVE_SIZE` whose plans number at most :data:`EXHAUSTIVE_PLANS` are
+    searched exhaustively instead (:func:`exhaustive_blocks`, redundancy 1; ``exhaustive=False``:
+    the beam alone): their answer is the best, and a size whose best meets fewer than every block
+    proves that the set cover needs more.
+
+    Returns one ``(chosen, blocks_met, exact)`` per size, chosen ascending, ``exact`` whether that
+    size was searched exhaustively; it stops early at the first size that meets every block (or
+    when no candidate can be added).
     """
     A, areas, groups, cost = _check(A, areas, groups, cost)
     if blocks < 1 or len(groups) % blocks:
@@ -739,7 +867,24 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
             break
         best = sorted(children.items(), key=lambda kv: (-kv[1][0], kv[0]))[:beam]
         states = [(key, v[2]) for key, v in best]
-        out.append((list(best[0][0]), best[0][1][1]))
+        size = len(out) + 1
+        exact = (exhaustive and model.need.max(initial=1) <= 1 and size <= EXHAUSTIVE_SIZE
+                 and math.comb(len(pool), size) <= EXHAUSTIVE_PLANS)
+        if exact:
+            found = exhaustive_blocks(A, areas, groups, blocks, size, cost=cost, search=search, exclusive=exclusive,
+                                      model=model, at_least=best[0][1][1])
+            if found is None:                                   # (the beam's own plan meets its count)
+                out.append((list(best[0][0]), best[0][1][1], False))
+            elif found[0] != list(best[0][0]):
+                key = tuple(found[0])
+                if key not in dict(states):
+                    c2 = np.asarray(rows[list(key)].sum(axis=0)).ravel().astype(np.int64)
+                    states = [(key, c2)] + states[:beam - 1]
+                out.append((list(key), int(found[1]), True))
+            else:
+                out.append((list(best[0][0]), best[0][1][1], True))
+        else:
+            out.append((list(best[0][0]), best[0][1][1], False))
         if out[-1][1] == blocks:
             break
     return out
