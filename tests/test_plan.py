@@ -604,3 +604,49 @@ def test_learned_setups_plan_with_exposures_correlated(box, monkeypatch):
     indep = holdout_setups(probs, cands, levels, box.face_ids, box.areas, {1: 0.3, 3: 0.05}, sample, 1_000_003, 200,
                            0.8, 0.5)
     assert indep["faces"] != again["faces"]          # the correlation changes the draws
+
+
+def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monkeypatch):
+    """Under sampled setups every plan of up to three poses is searched (setcover.most_blocks):
+    when the set cover stops with a plan one pose too large (as HiGHS does at its time limit, or
+    with nothing better than greedy), the plan of the optimum's size that meets every setup is
+    taken instead; when the set cover's plan is the optimum but unproved, the search proves it
+    (no plan one pose smaller meets every setup) and the gap in poses closes."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    import vpp.planning.setcover as setcover
+    from vpp.coverage.predict import load_predictor
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
+    opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
+    kw = dict(coverage="learned", predictor=pred, candidate_options=opts, learned_objective="setups",
+              learned_setups=6)
+    ref = plan(box, roi, Scanner.preset(), **kw)
+    n = len(ref.poses)
+    assert ref.solver["status"] == "optimal" and 2 <= n <= 3 and ref.solver["learned_setups"]["met"] == 6
+    real = setcover.solve
+
+    def padded(A, areas, groups, **k):                     # one pose more than the optimum, unproved
+        r = real(A, areas, groups, **k)
+        extra = next(j for j in range(A.shape[0]) if j not in r.chosen)
+        return replace(r, chosen=list(r.chosen) + [extra], status="time_limit", objective=r.objective + 1,
+                       bound=1.0, gap=1 - 1 / (r.objective + 1))
+
+    monkeypatch.setattr(setcover, "solve", padded)
+    got = plan(box, roi, Scanner.preset(), **kw)
+    assert got.solver["status"] == "exhaustive" and got.solver["gap"] == 0.0
+    assert len(got.poses) == n and got.solver["learned_setups"]["met"] == 6
+
+    def unproved(A, areas, groups, **k):                    # the optimum, its bound too weak
+        return replace(real(A, areas, groups, **k), status="greedy", bound=1.0, gap=0.5)
+
+    monkeypatch.setattr(setcover, "solve", unproved)
+    got = plan(box, roi, Scanner.preset(), **kw)
+    assert got.solver["status"] == "greedy, optimal by exhaustive search"
+    # what is left of the gap is the exposures' tie-break, worth less than a pose in all
+    assert 0.0 <= got.solver["gap"] < 0.01 and got.solver["bound"] == n
+    assert [q.candidate for q in got.poses] == [q.candidate for q in ref.poses]

@@ -733,7 +733,9 @@ def exhaustive_blocks(A, areas, groups, blocks: int, size: int, cost=None, searc
     G, Wg, act = _group_tensor(model, pool)
     req = model.required[act]
     scale = 1.0 / np.maximum(req, 1e-300)
-    block_of = act // per                                        # a block with no active group: always met
+    block_of = act // per                                        # nondecreasing: each block's groups in a run
+    starts = np.flatnonzero(np.r_[True, np.diff(block_of) > 0]) if len(act) else np.zeros(0, np.int64)
+    free = blocks - len(starts)                                  # blocks with no active group: always met
     s1 = np.einsum("gnl,gl->ng", G, Wg)                          # (n, n_a) one candidate's area per group
     best: tuple | None = None                                    # (score, -tie, chosen, met)
 
@@ -744,12 +746,12 @@ def exhaustive_blocks(A, areas, groups, blocks: int, size: int, cost=None, searc
             best = (key, sorted(int(pool[j]) for j in chosen_pool), int(met))
 
     def rank(got):                                               # (..., n_a) → met, score
-        ok = got >= req
-        met_b = np.ones(got.shape[:-1] + (blocks,), bool)
-        for b in np.unique(block_of):
-            met_b[..., b] = ok[..., block_of == b].all(axis=-1)
-        met = met_b.sum(axis=-1)
-        short = (np.maximum(req - got, 0.0) * scale).sum(axis=-1)
+        d = got - req
+        if len(starts):
+            met = (np.minimum.reduceat(d, starts, axis=-1) >= 0).sum(axis=-1) + free
+        else:
+            met = np.full(got.shape[:-1], free)
+        short = (np.maximum(-d, 0.0) * scale).sum(axis=-1)
         return met, met * (n_g + 1.0) - short
 
     if size == 1:
