@@ -21,6 +21,9 @@
    plan of that size that meets every face in the most setups
    (:func:`vpp.planning.setcover.most_blocks`), and a sampled-setups plan reports that plan for
    every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``);
+   sizes up to three are searched exhaustively there, so that a smaller plan meeting every setup
+   replaces the set cover's (status ``"exhaustive"``) and, where none exists, the set cover's
+   size is proved the optimum (status ``"… optimal by exhaustive search"``, its bound raised);
    under sampled setups every pose takes all its exposures, up to N (no tie-break trims it: each
    exposure is another chance in the setups the plan was not made with);
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
