@@ -737,7 +737,7 @@ def exhaustive_blocks(A, areas, groups, blocks: int, size: int, cost=None, searc
     starts = np.flatnonzero(np.r_[True, np.diff(block_of) > 0]) if len(act) else np.zeros(0, np.int64)
     free = blocks - len(starts)                                  # blocks with no active group: always met
     s1 = np.einsum("gnl,gl->ng", G, Wg)                          # (n, n_a) one candidate's area per group
-    best: tuple | None = None                                    # (score, -tie, chosen, met)
+    best: tuple | None = None                                    # (rank key, chosen, blocks met)
 
     def offer(score, met, chosen_pool):                         # score: less the plan's tie-break
         nonlocal best
