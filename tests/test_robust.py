@@ -313,3 +313,40 @@ def test_report_flags_a_spec_its_worst_what_if_setup_leaves_short(tmp_path):
     html = (tmp_path / "report.html").read_text()
     assert "<tr class='ok'><td>top" in html and "<tr class='at-risk'><td>side" in html
     assert "faces 3 below 20% in the worst what-if setup" in html
+
+
+def test_what_if_cache_removes_the_least_recently_used_entries(box, tmp_path, monkeypatch):
+    """Under $VPP_CACHE_MAX_MB the cache keeps its size: opening it (a plan) removes whole
+    entries of other parts or code versions, least recently used first, never the one in use;
+    within the limit nothing is removed; a malformed limit is refused by name."""
+    import os
+
+    from vpp.errors import ConfigError
+    from vpp.planning import whatif
+
+    root = tmp_path / "whatif"
+    sizes = {"old": 300_000, "mid": 300_000, "new": 300_000}
+    for k, (name, n) in enumerate(sizes.items()):
+        d = root / name
+        d.mkdir(parents=True)
+        (d / "a.npz").write_bytes(b"x" * n)
+        os.utime(d, (1_000_000 + 1000 * k, 1_000_000 + 1000 * k))
+    scanner = Scanner.preset()
+    mask = np.ones(box.n_triangles, bool)
+    monkeypatch.setenv("VPP_CACHE_MAX_MB", "1")                   # 1 MiB: all three fit
+    cache = whatif.WhatIfCache(tmp_path, box, scanner, mask, 0.15, 4)
+    assert sorted(p.name for p in root.iterdir()) == ["mid", "new", "old"]
+    # the entry in use, written after the others, is the most recent
+    cache.put(1, 2, np.eye(4), [1000.0], [np.ones(box.n_triangles, bool)])
+    os.utime(cache.folder, (1_000_000 + 5000, 1_000_000 + 5000))
+    monkeypatch.setenv("VPP_CACHE_MAX_MB", str(400_000 / (1 << 20)))   # room for one old entry
+    again = whatif.WhatIfCache(tmp_path, box, scanner, mask, 0.15, 4)
+    assert again.folder == cache.folder
+    assert sorted(p.name for p in root.iterdir()) == sorted(["new", cache.folder.name])
+    assert again.get(1, 2, np.eye(4), [1000.0], box.n_triangles)[0].all()
+    # a limit below the entry in use removes every other, and keeps it
+    assert whatif.prune_cache(tmp_path, cache.folder, 0) == [root / "new"]
+    assert [p.name for p in root.iterdir()] == [cache.folder.name]
+    monkeypatch.setenv("VPP_CACHE_MAX_MB", "lots")
+    with pytest.raises(ConfigError, match="VPP_CACHE_MAX_MB"):
+        whatif.WhatIfCache(tmp_path, box, scanner, mask, 0.15, 4)

@@ -43,6 +43,53 @@ from vpp.simulation.twin import RealityTwin
 
 #: Points that register a what-if recording (ICP's cost is linear in them; six unknowns).
 ICP_POINTS = 4000
+#: The what-if cache's size, MiB, beyond which the scans least recently used are removed, a part
+#: (and code version) at a time (``$VPP_CACHE_MAX_MB``; :func:`prune_cache`).
+CACHE_MAX_MB = 2048
+
+
+def cache_limit_bytes() -> int:
+    """The what-if cache's size limit in bytes: ``$VPP_CACHE_MAX_MB`` MiB, else :data:`CACHE_MAX_MB`."""
+    raw = os.environ.get("VPP_CACHE_MAX_MB")
+    if raw is None or raw.strip() == "":
+        return CACHE_MAX_MB << 20
+    try:
+        mb = float(raw)
+    except ValueError:
+        mb = -1.0
+    if not mb >= 0:                                     # NaN too
+        from vpp.errors import ConfigError
+
+        raise ConfigError(f"$VPP_CACHE_MAX_MB must be a size in MiB ≥ 0, got {raw!r}")
+    return int(min(mb * (1 << 20), 2.0 ** 62))          # inf: no limit
+
+
+def prune_cache(folder: str | Path, keep: Path | None, max_bytes: int) -> list[Path]:
+    """Remove whole entries of the what-if cache under ``folder`` (each part, scanner, ROI and
+    code version has its own), least recently used first (an entry's folder time, which every
+    plan that opens it renews), until the rest take at most ``max_bytes``; ``keep`` (the entry in
+    use) is never removed. Left-over temporary files count. Returns the entries removed."""
+    import shutil
+
+    root = Path(folder) / "whatif"
+    if not root.is_dir():
+        return []
+    entries = []
+    for d in root.iterdir():
+        if d.is_dir():
+            size = sum(f.stat().st_size for f in d.iterdir() if f.is_file())
+            entries.append((d.stat().st_mtime, d.name, d, size))
+    total = sum(e[3] for e in entries)
+    removed = []
+    for _, _, d, size in sorted(entries):
+        if total <= max_bytes:
+            break
+        if keep is not None and d.resolve() == Path(keep).resolve():
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        total -= size
+        removed.append(d)
+    return removed
 
 
 def default_cache_dir() -> Path:
@@ -87,7 +134,9 @@ class WhatIfCache:
     mesh, the scanner, the ROI, the twin's scale and samples, the view's pose, exposures and seeds,
     the code), so a re-plan with more setups, another short list or other options scans only
     what it has not scanned before, and a stale entry cannot be read. Files are written whole
-    (a temporary file renamed), so an interrupted plan leaves none half-written."""
+    (a temporary file renamed), so an interrupted plan leaves none half-written. The cache is
+    kept under ``$VPP_CACHE_MAX_MB`` (default :data:`CACHE_MAX_MB`) by removing the entries least
+    recently used (:func:`prune_cache`) whenever a plan opens it."""
 
     def __init__(self, folder: str | Path, part: Part, scanner: Scanner, roi_mask: np.ndarray, scale: float,
                  samples: int):
@@ -97,6 +146,10 @@ class WhatIfCache:
         h.update(json.dumps(scanner.to_dict(), sort_keys=True).encode())
         h.update(f"{scale!r} {samples} {ICP_POINTS} {_code_hash()}".encode())
         self.folder = Path(folder) / "whatif" / h.hexdigest()[:24]
+        if self.folder.is_dir():
+            os.utime(self.folder)                       # in use: the last entry to be removed
+        # what older code versions and other parts left: the least recently used go first
+        prune_cache(folder, self.folder, cache_limit_bytes())
 
     def _path(self, setup: int, twin_seed: int, T: np.ndarray, exposures) -> Path:
         h = hashlib.sha256(np.ascontiguousarray(T, float).tobytes())
