@@ -22,8 +22,9 @@
    (:func:`vpp.planning.setcover.most_blocks`), and a sampled-setups plan reports that plan for
    every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``);
    sizes up to three are searched exhaustively there, so that a smaller plan meeting every setup
-   replaces the set cover's (status ``"exhaustive"``) and, where none exists, the set cover's
-   size is proved the optimum (status ``"… optimal by exhaustive search"``, its bound raised);
+   replaces the set cover's (status ``"exhaustive"``, proved the fewest poses; ``"beam"`` where
+   the beam of a larger size found it, unproved) and, where none exists, the set cover's size is
+   proved the optimum (status ``"… optimal by exhaustive search"``, its bound raised);
    under sampled setups every pose takes all its exposures, up to N (no tie-break trims it: each
    exposure is another chance in the setups the plan was not made with);
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
@@ -304,16 +305,20 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             searched = [(len(t[0]), t[1]) for t in tradeoff if t[2]]
             if searched:
                 say("exhaustive search: " + ", ".join(f"every {k}-pose plan meets at most {m}" for k, m in searched)
-                    + f" of the {blocks} setups ({t_search:.0f} s with the beam of larger sizes)")
+                    + f" of the {blocks} setups ({t_search:.0f} s, the trade-off's search in all)")
             sel, met, exact = tradeoff[-1]
             if met == blocks and len(sel) < len(chosen):
-                # every plan of that size searched: one meets every setup with fewer poses than
-                # the set cover's incumbent (the ILP stopped at its time limit or at greedy)
-                say(f"a {len(sel)}-pose plan meets every setup (every plan of that size searched), "
-                    f"where the set cover stopped at {len(chosen)}")
+                # a plan with fewer poses than the set cover's incumbent (the ILP stopped at its
+                # time limit or at greedy) meets every setup; the fewest when every size up to
+                # it was searched exhaustively (the smaller ones then meet fewer setups)
+                proved = all(t[2] for t in tradeoff)
+                say(f"a {len(sel)}-pose plan meets every setup, where the set cover stopped at {len(chosen)}"
+                    + (" (every plan of up to that size searched: the fewest poses)" if proved else ""))
                 chosen = scan_order(sel, positions[[m[0] for m in members]])
                 obj = float(_objective_weights(cost_opt, len(members))[chosen].sum())
-                res = replace(res, chosen=chosen, status="exhaustive", objective=obj, gap=0.0, bound=obj,
+                bound = obj if proved else min(float(res.bound), obj)
+                res = replace(res, chosen=chosen, status="exhaustive" if proved else "beam", objective=obj,
+                              bound=bound, gap=max(0.0, (obj - bound) / obj),
                               coverage=group_coverage(A_opt, areas_opt, groups_opt, chosen, redundancy))
                 tradeoff, tradeoff_scans = tradeoff[:-1], tradeoff_scans[:-1]
             elif exact and len(sel) == len(chosen) - 1 and met < blocks and res.gap > 0:
