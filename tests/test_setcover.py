@@ -477,6 +477,15 @@ def _blocks_met(A, areas, groups, chosen, blocks, unmet):
                for b in range(blocks))
 
 
+def _blocked_instance(rng, n_c: int, blocks: int, n_t: int = 30, density: float = 0.45):
+    """A random instance in ``blocks`` blocks: the same groups over independent columns of one
+    wide matrix (a scenario each)."""
+    A, areas, base = random_instance(rng, n_c=n_c, n_t=n_t)
+    A = np.hstack([A] + [rng.random(A.shape) < density for _ in range(blocks - 1)])
+    groups = [(idx + b * n_t, r) for b in range(blocks) for idx, r in base]
+    return A, np.tile(areas, blocks), groups
+
+
 def test_most_blocks_equals_brute_force_when_the_beam_holds_every_plan(rng):
     """A beam as wide as the number of plans of any size makes the search exhaustive: for each
     size, the most blocks met equals brute force over all subsets (and over one candidate per
@@ -490,11 +499,7 @@ def test_most_blocks_equals_brute_force_when_the_beam_holds_every_plan(rng):
     for trial in range(25):
         n_c = int(rng.integers(4, 8))
         blocks = int(rng.integers(2, 5))
-        A, areas, base = random_instance(rng, n_c=n_c, n_t=30)
-        # blocks: the same groups over independent columns of one wide matrix (a scenario each)
-        A = np.hstack([A] + [rng.random(A.shape) < 0.45 for _ in range(blocks - 1)])
-        areas = np.tile(areas, blocks)
-        groups = [(idx + b * 30, r) for b in range(blocks) for idx, r in base]
+        A, areas, groups = _blocked_instance(rng, n_c, blocks)
         labels = np.arange(n_c) // 2 if trial % 2 else None
         unmet = solve(A, areas, groups).unmet
         wide = most_blocks(A, areas, groups, blocks, n_c, exclusive=labels, beam=10_000, exhaustive=False)
@@ -537,10 +542,7 @@ def test_exhaustive_blocks_equals_brute_force(rng, monkeypatch):
     for trial in range(30):
         n_c = int(rng.integers(4, 11))
         blocks = int(rng.integers(2, 5))
-        A, areas, base = random_instance(rng, n_c=n_c, n_t=30)
-        A = np.hstack([A] + [rng.random(A.shape) < 0.4 for _ in range(blocks - 1)])
-        areas = np.tile(areas, blocks)
-        groups = [(idx + b * 30, r) for b in range(blocks) for idx, r in base]
+        A, areas, groups = _blocked_instance(rng, n_c, blocks, density=0.4)
         labels = np.arange(n_c) // 2 if trial % 3 == 1 else None
         search = (rng.random(n_c) < 0.8) if trial % 3 == 2 else None
         unmet = solve(A, areas, groups).unmet
@@ -579,10 +581,7 @@ def test_most_blocks_searches_small_sizes_exhaustively(rng):
     for trial in range(30):
         n_c = 9
         blocks = 4
-        A, areas, base = random_instance(rng, n_c=n_c, n_t=24)
-        A = np.hstack([A] + [rng.random(A.shape) < 0.35 for _ in range(blocks - 1)])
-        areas = np.tile(areas, blocks)
-        groups = [(idx + b * 24, r) for b in range(blocks) for idx, r in base]
+        A, areas, groups = _blocked_instance(rng, n_c, blocks, n_t=24, density=0.35)
         unmet = solve(A, areas, groups).unmet
         exact = most_blocks(A, areas, groups, blocks, 4, beam=1)
         beam = most_blocks(A, areas, groups, blocks, 4, beam=1, exhaustive=False)
