@@ -650,3 +650,41 @@ def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monk
     # what is left of the gap is the exposures' tie-break, worth less than a pose in all
     assert 0.0 <= got.solver["gap"] < 0.01 and got.solver["bound"] == n
     assert [q.candidate for q in got.poses] == [q.candidate for q in ref.poses]
+
+
+def test_learned_setups_margin_raises_each_setups_requirement(box, monkeypatch):
+    """robust_margin under sampled setups: each face must get its requirement plus the margin in
+    every sampled setup (here reachable: recomputed from the plan's poses), which takes more
+    scans than the plain plan; the setups met are still counted at the requirement itself."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.predict import load_predictor
+    from vpp.planning.expected import sampled_mask, setup_covered
+    from vpp.simulation.config import ScanConfig
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
+    kw = dict(coverage="learned", predictor=pred, candidate_options=dict(OPTS, exposures_us=(1000.0, 4000.0)),
+              learned_objective="setups", learned_setups=6)
+    plain = plan(box, roi, Scanner.preset(), **kw)
+    wide = plan(box, roi, Scanner.preset(), robust_margin=0.1, **kw)
+    assert wide.solver["learned_setups"]["margin"] == 0.1 and len(wide.poses) > len(plain.poses)
+    sample = sampled_mask(box.face_ids, np.isin(box.face_ids, [1, 3]), seed=0, per_face=100)
+
+    def least(p):
+        probs = [pred.expected(box, Scanner.preset(), ScanConfig(np.asarray(q.T_part_scanner), q.exposure_us),
+                               [q.exposure_us])[0] for q in p.poses]
+        cov = setup_covered(probs, [q.candidate for q in p.poses], [int(round(q.exposure_us)) for q in p.poses],
+                            box.face_ids, seed=0, setups=6, rho=0.8, kappa=0.5)
+        out = {}
+        for f in (1, 3):
+            m = (box.face_ids == f) & sample
+            out[f] = float((cov[:, m] @ box.areas[m] / box.areas[m].sum()).min())
+        return out
+
+    got, base = least(wide), least(plain)
+    assert got[1] >= 0.3 - 1e-6 and got[3] >= 0.15 - 1e-6            # requirement + margin in every setup
+    assert base[1] < 0.3 or base[3] < 0.15                           # which the plain plan does not give
+    assert wide.solver["learned_setups"]["met"] == 6 and all(s["status"] == "ok" for s in wide.specs)

@@ -505,8 +505,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shortlist", type=int, default=24, metavar="N",
                    help="views simulated under the what-if setups of --robust (default 24)")
     p.add_argument("--robust-margin", type=float, default=0.0, metavar="FRACTION",
-                   help="under --robust, each what-if setup must give each face its requirement plus this "
-                        "(e.g. 0.05; capped at what the setup allows; default 0)")
+                   help="under --robust (each what-if setup) or --learned-objective setups (each sampled "
+                        "setup), each setup must give each face its requirement plus this (e.g. 0.05; capped "
+                        "at what the setup allows; default 0)")
     p.add_argument("--holdout", type=int, default=0, metavar="M",
                    help="under --robust, check the plan on M more what-if setups it was not made with: "
                         "its first-time-right estimate (default 0)")

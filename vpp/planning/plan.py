@@ -166,7 +166,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
     plus this much (capped at what the setup's short list can give it), a margin for the setups
-    the plan was not made with. ``holdout``: M more what-if setups, not planned for, on which the
+    the plan was not made with; under ``learned_objective="setups"`` each sampled setup in the
+    same way (capped at what every candidate gives the face in it; ``solver["learned_setups"]``
+    counts the setups met at the requirement itself). ``holdout``: M more what-if setups, not planned for, on which the
     plan is checked (``solver["robust"]["holdout"]``: the share it meets in full, an estimate of
     its first-time-right rate from setups it has not seen). ``leave_one_out``: the leave-one-setup-out
     estimate under ``robust`` (K more set covers; ``solver["robust"]["leave_one_out"]``).
@@ -262,6 +264,12 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         groups_plan = [(idx, BEST_EFFORT * best_A[i] if short_A[i] else r) for i, (idx, r) in enumerate(groups_A)]
         best = best_A.reshape(-1, len(groups)).min(axis=0)
         A_opt, areas_opt, groups_opt = A, areas_A, groups_plan
+        if setups and robust_margin > 0:
+            # each sampled setup's requirement raised by the margin, no higher than what every
+            # candidate together gives the face in that setup: slack for the setups the plan was
+            # not made with (the plan is still judged by the requirement itself)
+            groups_opt = [(idx, r if short_A[i] else max(r, min(r + robust_margin, float(best_A[i]))))
+                          for i, (idx, r) in enumerate(groups_plan)]
         if robust:
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas_A, groups_plan, cost, robust, shortlist, seed, scale, say,
@@ -364,7 +372,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                     "setups": setups["setups"], "rho": setups["rho"], "kappa": setups["kappa"],
                     "exposure_correlation": setups["exposure_correlation"],
                     # the plan's own estimate: the sampled setups in which it meets every face
-                    "met": int(_met(A_opt, areas_opt, groups_opt, chosen, len(groups), redundancy)[1].sum())}
+                    "met": int(_met(A_opt, areas_opt, groups_plan, chosen, len(groups), redundancy)[1].sum()),
+                    "margin": float(robust_margin)}
         if robust_info is not None:
             robust_info.update(_robust_report(A_opt, areas_opt, groups_opt, chosen, res.unmet, len(groups),
                                               group_faces, redundancy))
