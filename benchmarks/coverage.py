@@ -12,6 +12,9 @@ Methods, all on the same scans and the same labels (ICP-registered twin recordin
 - FOV-only (every theoretically visible triangle covered), HPR, the nominal simulation's coverage;
 - 3DSCP-Net (feature group 5, all 54 features) and its ablations, groups 1–4 of paper Table 3
   (F_point; + F_scan; + the 26 pattern intensities; + the 3 phases), each trained alike;
+- with ``--nominal-too``, 3DSCP-Net on feature group 6 (ours): the 54 features and the share of
+  each voxel that the nominal simulation itself decodes, so that it learns reality's departure
+  from the simulation;
 - the paper's U-Net on voxel coordinates only;
 - a per-triangle gradient-boosted classifier (scikit-learn) on the same 54 features.
 
@@ -42,6 +45,7 @@ from vpp.coverage.train import GROUPS, load_samples, mean_metrics, metrics, pred
 
 ROOT = Path(__file__).resolve().parents[1]
 ABLATION = {1: "F_point", 2: "+ F_scan", 3: "+ intensities", 4: "+ phases"}
+NOMINAL_ROW = "3DSCP-Net + nominal decoding (group 6)"
 
 
 def scan_files(folder: Path) -> list[Path]:
@@ -166,6 +170,8 @@ def main() -> None:
     ap.add_argument("--no-ablation", action="store_true")
     ap.add_argument("--centred-too", action="store_true",
                     help="also 3DSCP-Net with barycentres relative to each scan's mean (vpp train --centre-points)")
+    ap.add_argument("--nominal-too", action="store_true",
+                    help="also 3DSCP-Net on feature group 6: the 54 features and the nominal simulation's decoding")
     ap.add_argument("--sensitivity-configs", type=int, default=8)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/coverage.json"))
     args = ap.parse_args()
@@ -183,6 +189,8 @@ def main() -> None:
     runs = [("3DSCP-Net", "scpnet", 5, args.epochs)]
     if args.centred_too:
         runs += [("3DSCP-Net, centred points", "scpnet", 5, args.epochs)]
+    if args.nominal_too:
+        runs += [(NOMINAL_ROW, "scpnet", 6, args.epochs)]
     if not args.no_ablation:
         ab = args.ablation_epochs or args.epochs
         runs += [(f"3DSCP-Net group {g} ({ABLATION[g]})", "scpnet", g, ab) for g in (1, 2, 3, 4)]
@@ -235,10 +243,15 @@ def main() -> None:
     fov = tables["all unseen parts (Table 3)"]["FOV-only"]["fbeta"]
     net = tables["all unseen parts (Table 3)"]["3DSCP-Net"]["fbeta"]
     best_base = max(v["fbeta"] for k, v in tables["all unseen parts (Table 3)"].items()
-                    if isinstance(v, dict) and "fbeta" in v and k != "3DSCP-Net")
+                    if isinstance(v, dict) and "fbeta" in v and k not in ("3DSCP-Net", NOMINAL_ROW))
     say(f"\n3DSCP-Net Fβ on unseen parts {net:.3f}; margin over FOV-only {net - fov:+.3f}; "
         f"over the best other method {net - best_base:+.3f}; goal Fβ ≥ 0.95 "
         f"{'reached' if net >= 0.95 else 'NOT reached'}")
+    if NOMINAL_ROW in tables["all unseen parts (Table 3)"]:
+        g6 = tables["all unseen parts (Table 3)"][NOMINAL_ROW]["fbeta"]
+        nom = tables["all unseen parts (Table 3)"]["nominal simulation"]["fbeta"]
+        say(f"{NOMINAL_ROW}: Fβ on unseen parts {g6:.3f}; over the nominal simulation {g6 - nom:+.3f}, "
+            f"over 3DSCP-Net {g6 - net:+.3f}")
     result = {"benchmark": "coverage", "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "settings": vars(args), "split": {"train": len(tr), "val": len(va), "unseen_poses": len(te)},
               "training": training, "tables": tables, "sensitivity": sens, "inference": speed,

@@ -127,7 +127,7 @@ def test_coverage_benchmark_runs_end_to_end(tiny, tmp_path):
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, str(root / "benchmarks/coverage.py"), "--train", str(out), "--test", str(out),
                         "--epochs", "1", "--m", "4", "--depth", "3", "--voxel-size", "1.5",
-                        "--sensitivity-configs", "1", "--models-dir", str(tmp_path / "models"), "--out", str(res)],
+                        "--sensitivity-configs", "1", "--nominal-too", "--models-dir", str(tmp_path / "models"), "--out", str(res)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     d = json.loads(res.read_text())
@@ -135,6 +135,7 @@ def test_coverage_benchmark_runs_end_to_end(tiny, tmp_path):
     assert {"FOV-only", "HPR", "nominal simulation", "3DSCP-Net", "U-Net (coordinates)",
             "gradient boosting (54 features)"} <= set(t)
     assert sum(k.startswith("3DSCP-Net group") for k in t) == 4
+    assert "3DSCP-Net + nominal decoding (group 6)" in t
     assert t["FOV-only"]["recall"] == 1.0 and set(d["sensitivity"]) == {"0.1 mm", "0.5 mm", "1.0 mm"}
 
 
@@ -222,3 +223,45 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     args[4] = str(tmp_path / "ds2")
     assert main(["dataset"] + args) == 2
     assert "rec_2" in capsys.readouterr().err and not (tmp_path / "ds2").exists()
+
+
+def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):
+    """Feature group 6: the 54 features and the nominal decoding. Prediction simulates the pose
+    and gets exactly what the dataset recorded for the scan; the network reads it as its 55th
+    input (changing it changes the answer), and asking without it is refused."""
+    from pathlib import Path
+
+    from vpp.coverage.features import features_exposures
+    from vpp.coverage.net import load_checkpoint
+    from vpp.coverage.predict import nominal_decoded, predict_exposures, predict_features
+    from vpp.coverage.train import train
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+
+    out, files = tiny
+    part = load_part(Path(files[0]).parent / "mesh.ply")
+    for f in files:
+        d = load_scan(f)
+        cfg = ScanConfig(d["T_part_scanner"], float(d["exposure_us"]))
+        n = nominal_decoded(part, small_scanner(), cfg, [cfg.exposure_us], d["triangles"], d["meta"]["seed"], 0.5)
+        assert n.shape == (1, len(d["triangles"])) and np.array_equal(n[0].astype(bool), d["nominal"])
+    assert any(load_scan(f)["nominal"].any() for f in files)
+    model = tmp_path / "g6.pt"
+    train(files, model, model_type="scpnet", m=4, depth=3, voxel_size=1.5, group=6, epochs=2, lr=1e-3, batch=2,
+          seed=0, nominal_scale=0.5)
+    ck = load_checkpoint(model)
+    assert ck.meta["group"] == 6 and ck.meta["nominal_scale"] == 0.5
+    assert len(ck.normalizer.lo) == 55 and ck.model.config["in_channels"] == 55
+    d = load_scan(files[0])
+    cfg = ScanConfig(d["T_part_scanner"], float(d["exposure_us"]))
+    (vis, prob, _), = predict_exposures(part, small_scanner(), cfg, [cfg.exposure_us], ck, seed=d["meta"]["seed"])
+    fs = features_exposures(part, small_scanner(), cfg, [cfg.exposure_us], seed=d["meta"]["seed"])
+    tri = fs[0].triangles
+    same = predict_features(fs, ck, part.n_triangles, d["nominal"][None].astype(float))[0][1]
+    assert np.allclose(same, prob)            # the dataset's nominal decoding is what prediction used
+    flipped = predict_features(fs, ck, part.n_triangles, 1.0 - d["nominal"][None].astype(float))[0][1]
+    assert np.abs(flipped[tri] - prob[tri]).max() > 1e-4
+    with pytest.raises(ValueError, match="nominal"):
+        predict_features(fs, ck, part.n_triangles)
+    with pytest.raises(ValueError, match="feature group"):
+        train(files, tmp_path / "g7.pt", group=7, epochs=1)

@@ -350,7 +350,8 @@ def cmd_train(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     hist = train(files, out, val, model_type=args.type, m=args.m, depth=args.depth, voxel_size=args.voxel_size,
                  group=args.group, epochs=args.epochs, lr=args.lr, batch=args.batch, patience=args.patience,
-                 seed=args.seed, calibrate=args.calibrate_threshold, centre_points=args.centre_points, progress=say)
+                 seed=args.seed, calibrate=args.calibrate_threshold, centre_points=args.centre_points,
+                 nominal_scale=args.nominal_scale, progress=say)
     out.with_suffix(".history.json").write_text(json.dumps(hist, indent=2) + "\n")
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
     return 0
@@ -580,7 +581,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--m", type=int, default=8, help="base width m (paper: 80; CPU default 8)")
     p.add_argument("--depth", type=int, default=4, help="levels D (paper: 5)")
     p.add_argument("--voxel-size", type=float, default=0.28, help="V_s, mm (paper 0.28)")
-    p.add_argument("--group", type=int, choices=(1, 2, 3, 4, 5), default=5, help="feature group (ablation)")
+    p.add_argument("--group", type=int, choices=(1, 2, 3, 4, 5, 6), default=5,
+                   help="feature group: 1-4 the paper's ablations, 5 its 54 features (default), 6 the 54 and "
+                        "what the nominal simulation decodes (prediction then simulates each pose once more)")
+    p.add_argument("--nominal-scale", type=float, default=0.25,
+                   help="group 6: the image scale of the training scans' nominal simulation (their vpp dataset "
+                        "--scale), at which prediction simulates (default 0.25)")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (paper 1e-4)")
     p.add_argument("--batch", type=int, default=8)

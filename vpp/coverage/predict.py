@@ -50,16 +50,41 @@ def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int
     (:func:`vpp.coverage.features.features_exposures`), and the exposures share one voxel grid and
     one network pass (E feature sets on the same sites, :class:`vpp.coverage.sparse.SparseTensor`):
     the same probabilities as one pass per exposure, up to float rounding. ``visible``: the
-    configuration's theoretically visible triangles when the caller has them already."""
+    configuration's theoretically visible triangles when the caller has them already.
+
+    A checkpoint of feature group 6 also reads what the nominal virtual scanner decodes at each
+    exposure (:func:`nominal_decoded`): one more simulation of the pose, all exposures from one
+    rendering."""
     from vpp.coverage.features import features_exposures
 
-    return predict_features(features_exposures(part, scanner, config, exposures_us, seed=seed, mask=visible),
-                            checkpoint, part.n_triangles)
+    fs = features_exposures(part, scanner, config, exposures_us, seed=seed, mask=visible)
+    nominal = None
+    if checkpoint.meta.get("group", 5) == 6 and fs and len(fs[0].triangles):
+        nominal = nominal_decoded(part, scanner, config, exposures_us, fs[0].triangles, seed,
+                                  checkpoint.meta.get("nominal_scale"))
+    return predict_features(fs, checkpoint, part.n_triangles, nominal)
 
 
-def predict_features(fs, checkpoint, n_triangles: int):
+def nominal_decoded(part, scanner, config, exposures_us, triangles, seed: int = 0, scale: float | None = None):
+    """(E, N) float: 1 where the nominal virtual scanner (nominal materials, no physics term, the
+    sensor on, images at ``scale``) decodes and triangulates a point on triangle ``triangles[n]``
+    at exposure ``exposures_us[e]``, as ``vpp dataset`` records it for the baseline and group 6."""
+    from vpp.coverage.label import covered_triangles_sets
+    from vpp.coverage.train import NOMINAL_SCALE
+    from vpp.simulation.virtual import VirtualScanner
+
+    mask = np.zeros(part.n_triangles, bool)
+    mask[triangles] = True
+    scans = VirtualScanner(scanner, seed=seed, scale=scale or NOMINAL_SCALE).scan_exposures(
+        part, config, list(exposures_us))
+    sets = covered_triangles_sets(part, [config.to_part(s.points) for s in scans], mask=mask)
+    return np.stack([np.asarray(c, bool)[triangles] for c in sets]).astype(np.float64)
+
+
+def predict_features(fs, checkpoint, n_triangles: int, nominal=None):
     """:func:`predict_exposures` from the features of one pose at its exposures (a list of
-    :class:`vpp.coverage.features.Features` with the same triangles)."""
+    :class:`vpp.coverage.features.Features` with the same triangles); ``nominal`` (E, N), group 6's
+    input (:func:`nominal_decoded`), needed by such a checkpoint and ignored by the others."""
     import torch
 
     from vpp.coverage.sparse import SparseTensor
@@ -73,9 +98,14 @@ def predict_features(fs, checkpoint, n_triangles: int):
     if len(tri):
         vs = checkpoint.meta.get("voxel_size", 0.28)
         group = checkpoint.meta.get("group", 5)
-        e, f = len(fs), fs[0].values.shape[1]
+        values = [x.values for x in fs]
+        if group == 6:
+            if nominal is None:
+                raise ValueError("a feature-group-6 model needs the nominal simulation's decoding (nominal=)")
+            values = [np.concatenate([x, np.asarray(n, np.float64)[:, None]], axis=1) for x, n in zip(values, nominal)]
+        e, f = len(fs), values[0].shape[1]
         # the exposures' features side by side: voxel means per exposure from one binning
-        v = voxelize(fs[0].values[:, :3], np.concatenate([x.values for x in fs], axis=1), None, vs)
+        v = voxelize(fs[0].values[:, :3], np.concatenate(values, axis=1), None, vs)
         means = v.features.reshape(len(v.coords), e, f)
         feats = np.stack([checkpoint.normalizer.transform(means[:, k])[:, GROUPS[group]] for k in range(e)], 1)
         x = SparseTensor(torch.cat([torch.zeros((len(v.coords), 1), dtype=torch.long),

@@ -26,8 +26,22 @@ import numpy as np
 BETA = 1 / np.sqrt(2)
 #: The feature groups of the ablation (columns of the 54 features, see FEATURE_NAMES):
 #: 1 geometry (F_point), 2 + scan configuration (F_scan), 3 + pattern intensities,
-#: 4 + phases, 5 + flat-light intensities (all 54).
-GROUPS = {1: slice(0, 6), 2: slice(0, 21), 3: slice(0, 47), 4: slice(0, 50), 5: slice(0, 54)}
+#: 4 + phases, 5 + flat-light intensities (all 54, the paper's network).
+#: 6 (ours, beyond the paper): the 54 and :data:`NOMINAL_FEATURE`, the share of the voxel's
+#: triangles that the nominal virtual scanner itself decodes and triangulates. The network then
+#: learns where reality departs from the nominal simulation instead of rediscovering the
+#: simulation from its raw fringe intensities.
+GROUPS = {1: slice(0, 6), 2: slice(0, 21), 3: slice(0, 47), 4: slice(0, 50), 5: slice(0, 54), 6: slice(0, 55)}
+#: The 55th input of group 6 (per triangle 0 or 1; per voxel the mean).
+NOMINAL_FEATURE = "nominal_decoded"
+#: The nominal simulation's image scale for group 6 when a checkpoint does not say (the datasets'
+#: ``vpp dataset --scale`` of every shipped recipe).
+NOMINAL_SCALE = 0.25
+
+
+def n_inputs(group: int) -> int:
+    """How many raw feature columns group ``group`` reads (and its normaliser maps)."""
+    return GROUPS[group].stop
 
 
 def metrics(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
@@ -54,7 +68,7 @@ class Sample:
     """One scan as a sparse sample."""
 
     coords: np.ndarray      # (M, 3) voxel coordinates
-    feats: np.ndarray       # (M, F) mean raw features per voxel
+    feats: np.ndarray       # (M, 55) mean raw features per voxel: the 54, then the nominal decoding
     vlabels: np.ndarray     # (M,) voxel labels
     tri_to_voxel: np.ndarray
     labels: np.ndarray      # (N,) per visible triangle
@@ -73,7 +87,9 @@ def load_samples(files, voxel_size: float) -> list[Sample]:
         if len(d["triangles"]) == 0:
             continue
         feats = d["features"].astype(np.float64)
-        v = voxelize(feats[:, :3], feats, d["labels"], voxel_size)
+        # the 54 features and the nominal simulation's own decoding (group 6's 55th input)
+        full = np.concatenate([feats, d["nominal"].astype(np.float64)[:, None]], axis=1)
+        v = voxelize(feats[:, :3], full, d["labels"], voxel_size)
         n = len(d["labels"])
         out.append(Sample(v.coords, v.features, v.labels, v.tri_to_voxel, d["labels"].astype(bool),
                           {"fov": np.ones(n, bool), "hpr": d["hpr"].astype(bool),
@@ -87,7 +103,8 @@ def _batch(samples, normalizer, group, device="cpu"):
 
     from vpp.coverage.sparse import SparseTensor
 
-    feats = [normalizer.transform(s.feats)[:, GROUPS[group]] for s in samples]
+    # a normaliser maps the columns its group reads (54 for groups 1-5, as every older checkpoint)
+    feats = [normalizer.transform(s.feats[:, :len(normalizer.lo)])[:, GROUPS[group]] for s in samples]
     x = SparseTensor.from_batch([s.coords for s in samples], feats, device=device)
     y = torch.as_tensor(np.concatenate([s.vlabels for s in samples]).astype(np.int64), device=device)
     return x, y
@@ -395,11 +412,13 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
           depth: int = 4, voxel_size: float = 0.28, group: int = 5, epochs: int = 30, lr: float = 1e-4,
           batch: int = 8, patience: int = 5, seed: int = 0, val_fraction: float = 0.2, threads: int | None = None,
           balanced: bool = True, calibrate: bool = False, centre_points: bool = False,
-          progress: Callable[[str], None] | None = None) -> dict:
+          nominal_scale: float = NOMINAL_SCALE, progress: Callable[[str], None] | None = None) -> dict:
     """Train a model; write the best checkpoint to ``out_path`` with its probability calibration
     on the validation scans (and, with ``calibrate``, its decision threshold); returns the history.
     ``centre_points``: barycentres relative to each scan's mean position
-    (:class:`vpp.coverage.voxels.Normalizer`), not in the part's own frame."""
+    (:class:`vpp.coverage.voxels.Normalizer`), not in the part's own frame. ``nominal_scale``
+    (group 6): the image scale at which the training scans' nominal simulation ran (their
+    ``vpp dataset --scale``); prediction runs the nominal simulation at it."""
     import torch
 
     from vpp.coverage.net import build_model, save_checkpoint
@@ -423,7 +442,9 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     va = load_samples(sorted(map(str, val_files)), voxel_size)
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
-    normalizer = Normalizer.fit([s.feats for s in tr], centre_points=centre_points)
+    if group not in GROUPS:
+        raise ValueError(f"feature group must be one of {sorted(GROUPS)}, got {group}")
+    normalizer = Normalizer.fit([s.feats[:, :max(n_inputs(group), 54)] for s in tr], centre_points=centre_points)
     in_ch = GROUPS[group].stop - GROUPS[group].start
     config = {"type": model_type, "m": m, "depth": depth}
     if model_type != "unet_coords":  # the U-Net baseline reads the voxel coordinates only
@@ -462,6 +483,7 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
             best, best_epoch = val["fbeta"], epoch
             save_checkpoint(out_path, model, normalizer, dict(model.config),
                             {"voxel_size": float(voxel_size), "group": int(group), "epoch": int(epoch), "val_fbeta": float(best),
+                             **({"nominal_scale": float(nominal_scale)} if group == 6 else {}),
                              "train_files": len(tr), "seed": seed, "lr": lr, "batch": batch})
         elif epoch - best_epoch >= patience:
             say(f"early stop: no better validation Fβ for {patience} epochs (best {best:.3f} at {best_epoch})")
