@@ -48,6 +48,14 @@ def test_voxelize_default_size_is_deterministic_and_has_no_labels_without_labels
     assert np.array_equal(a.tri_to_voxel[perm], b.tri_to_voxel)
     cell = np.floor(p / 0.28).astype(int) - a.origin
     assert np.array_equal(a.coords[a.tri_to_voxel], cell)
+    # other values on the same binning: what voxelising them with the points would give, and the
+    # plain mean of each voxel's members
+    g = rng.normal(size=(500, 3))
+    assert_close(a.means(g), voxelize(p, np.concatenate([f, g], 1)).features[:, 4:], atol=1e-12, what="means")
+    k = a.tri_to_voxel[0]
+    assert_close(a.means(g)[k], g[a.tri_to_voxel == k].mean(0), atol=1e-12, what="one voxel's mean")
+    with pytest.raises(ValueError, match="shape"):
+        a.means(g[:-1])
 
 
 def test_voxelize_rejects_bad_input():

@@ -156,8 +156,16 @@ def features_exposures(part: Part, scanner: Scanner, config: ScanConfig, exposur
                        mask: np.ndarray | None = None) -> list[Features]:
     """:func:`features` of one pose at each of ``exposures_us`` from one trace (the theoretically
     visible set does not depend on the exposure)."""
+    tri, geo, lights = feature_blocks(part, scanner, config, exposures_us, seed, mask)
+    return [Features(tri, np.concatenate([geo, light], axis=1)) for light in lights]
+
+
+def feature_blocks(part: Part, scanner: Scanner, config: ScanConfig, exposures_us, seed: int = 0,
+                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """:func:`features_exposures` in blocks: ``(triangles (N,), geometry (N, 21), [F_light (N, 33)
+    per exposure])``; F_point and F_scan do not depend on the exposure, so the predictor bins them
+    once instead of copying them into every exposure's rows."""
     vis = visible(part, scanner, config) if mask is None else mask
     tri = np.flatnonzero(vis)
     geo = np.concatenate([point_features(part, tri), scan_features(part, scanner, config, tri)], axis=1)
-    lights = light_features_exposures(part, scanner, config, tri, exposures_us, seed)
-    return [Features(tri, np.concatenate([geo, light], axis=1)) for light in lights]
+    return tri, geo, light_features_exposures(part, scanner, config, tri, exposures_us, seed)

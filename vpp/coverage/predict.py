@@ -55,14 +55,13 @@ def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int
     A checkpoint of feature group 6 also reads what the nominal virtual scanner decodes at each
     exposure (:func:`nominal_decoded`): one more simulation of the pose, all exposures from one
     rendering."""
-    from vpp.coverage.features import features_exposures
+    from vpp.coverage.features import feature_blocks
 
-    fs = features_exposures(part, scanner, config, exposures_us, seed=seed, mask=visible)
+    tri, geo, lights = feature_blocks(part, scanner, config, exposures_us, seed=seed, mask=visible)
     nominal = None
-    if checkpoint.meta.get("group", 5) == 6 and fs and len(fs[0].triangles):
-        nominal = nominal_decoded(part, scanner, config, exposures_us, fs[0].triangles, seed,
-                                  checkpoint.meta.get("nominal_scale"))
-    return predict_features(fs, checkpoint, part.n_triangles, nominal)
+    if checkpoint.meta.get("group", 5) == 6 and len(tri):
+        nominal = nominal_decoded(part, scanner, config, exposures_us, tri, seed, checkpoint.meta.get("nominal_scale"))
+    return predict_blocks(tri, geo, lights, checkpoint, part.n_triangles, nominal)
 
 
 def nominal_decoded(part, scanner, config, exposures_us, triangles, seed: int = 0, scale: float | None = None):
@@ -85,6 +84,18 @@ def predict_features(fs, checkpoint, n_triangles: int, nominal=None):
     """:func:`predict_exposures` from the features of one pose at its exposures (a list of
     :class:`vpp.coverage.features.Features` with the same triangles); ``nominal`` (E, N), group 6's
     input (:func:`nominal_decoded`), needed by such a checkpoint and ignored by the others."""
+    from vpp.coverage.features import LIGHT_NAMES
+
+    tri = fs[0].triangles if fs else np.zeros(0, np.int64)
+    k = fs[0].values.shape[1] - len(LIGHT_NAMES) if fs else 0
+    return predict_blocks(tri, fs[0].values[:, :k] if fs else None, [f.values[:, k:] for f in fs], checkpoint,
+                          n_triangles, nominal)
+
+
+def predict_blocks(tri, geo, lights, checkpoint, n_triangles: int, nominal=None):
+    """:func:`predict_features` from :func:`vpp.coverage.features.feature_blocks`: the geometric
+    features (N, 21) binned once, each exposure's F_light (N, 33) averaged on the same voxels,
+    and the exposures run as E feature sets on shared sites in one network pass."""
     import torch
 
     from vpp.coverage.sparse import SparseTensor
@@ -92,22 +103,21 @@ def predict_features(fs, checkpoint, n_triangles: int, nominal=None):
     from vpp.coverage.voxels import voxelize
 
     visible = np.zeros(n_triangles, bool)
-    tri = fs[0].triangles if fs else np.zeros(0, np.int64)
     visible[tri] = True
-    prob = np.zeros((len(fs), n_triangles))
+    prob = np.zeros((len(lights), n_triangles))
     if len(tri):
         vs = checkpoint.meta.get("voxel_size", 0.28)
         group = checkpoint.meta.get("group", 5)
-        values = [x.values for x in fs]
-        if group == 6:
-            if nominal is None:
-                raise ValueError("a feature-group-6 model needs the nominal simulation's decoding (nominal=)")
-            values = [np.concatenate([x, np.asarray(n, np.float64)[:, None]], axis=1) for x, n in zip(values, nominal)]
-        e, f = len(fs), values[0].shape[1]
-        # the exposures' features side by side: voxel means per exposure from one binning
-        v = voxelize(fs[0].values[:, :3], np.concatenate(values, axis=1), None, vs)
-        means = v.features.reshape(len(v.coords), e, f)
-        feats = np.stack([checkpoint.normalizer.transform(means[:, k])[:, GROUPS[group]] for k in range(e)], 1)
+        if group == 6 and nominal is None:
+            raise ValueError("a feature-group-6 model needs the nominal simulation's decoding (nominal=)")
+        v = voxelize(geo[:, :3], geo, None, vs)
+        cols = GROUPS[group]
+        feats = np.empty((len(v.coords), len(lights), cols.stop - cols.start))
+        for e, light in enumerate(lights):
+            parts = [v.features, v.means(light)]
+            if group == 6:
+                parts.append(v.means(np.asarray(nominal[e], np.float64)[:, None]))
+            feats[:, e] = checkpoint.normalizer.transform(np.concatenate(parts, axis=1))[:, cols]
         x = SparseTensor(torch.cat([torch.zeros((len(v.coords), 1), dtype=torch.long),
                                     torch.as_tensor(v.coords, dtype=torch.long)], 1),
                          torch.as_tensor(feats, dtype=torch.float32))
@@ -116,7 +126,7 @@ def predict_features(fs, checkpoint, n_triangles: int, nominal=None):
             p = torch.softmax(checkpoint.model(x), dim=-1)[..., 1].numpy()      # (V, E)
         prob[:, tri] = p[v.tri_to_voxel].T
     threshold = float(checkpoint.meta.get("threshold", 0.5))
-    return [(visible.copy(), prob[k], prob[k] >= threshold) for k in range(len(fs))]
+    return [(visible.copy(), prob[k], prob[k] >= threshold) for k in range(len(lights))]
 
 
 def load_predictor(path=None, seed: int = 0):

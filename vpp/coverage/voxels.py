@@ -51,6 +51,16 @@ class Voxels:
         """(M, 3) float64 voxel centres in the part frame, mm."""
         return (self.coords + self.origin + 0.5) * self.voxel_size
 
+    def means(self, values: np.ndarray) -> np.ndarray:
+        """(M, F) per-voxel means of other per-point values (N, F) on this binning: what
+        :func:`voxelize` would give for them, without binning again."""
+        values = np.asarray(values, dtype=np.float64)
+        n = len(self.tri_to_voxel)
+        if values.ndim != 2 or len(values) != n:
+            raise ValueError(f"values need to be of shape ({n}, F), got {values.shape}")
+        member = scipy.sparse.csc_matrix((np.ones(n), self.tri_to_voxel, np.arange(n + 1)), shape=(len(self), n))
+        return np.asarray(member @ values) / self.counts[:, None]
+
     def to_points(self, voxel_values: np.ndarray) -> np.ndarray:
         """Per-voxel values (M, ...) → per input point (N, ...)."""
         voxel_values = np.asarray(voxel_values)
