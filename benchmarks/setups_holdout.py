@@ -39,6 +39,7 @@ def main() -> None:
     ap.add_argument("--setups", type=int, default=HOLDOUT_SETUPS)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1_000_003, 12345])
     ap.add_argument("--edge-length", type=float, default=1.0)
+    ap.add_argument("--faces", type=int, default=5, help="how many of the weakest faces to list (0: every face)")
     args = ap.parse_args()
     plan = json.loads(open(args.plan).read())
     part = load_part(args.part, edge_length=args.edge_length)
@@ -60,8 +61,10 @@ def main() -> None:
         r = holdout_setups(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within, seed,
                            args.setups, spread["rho"], spread["kappa"],
                            [pose_key(q["T_part_scanner"]) for q in plan["poses"]], spread.get("exposure_correlation"))
-        faces = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r["faces"].items(), key=lambda t: t[1])[:5])
-        print(f"seed {seed}: every face met in {r['met']:.1%} of {args.setups} setups; weakest faces: {faces}")
+        ranked = sorted(r["faces"].items(), key=lambda t: t[1])
+        faces = ", ".join(f"{f} {v:.3f}" for f, v in ranked[:args.faces or len(ranked)])
+        print(f"seed {seed}: every face met in {r['met']:.1%} of {args.setups} setups; "
+              f"{'weakest faces' if args.faces else 'faces'}: {faces}")
 
 
 if __name__ == "__main__":
