@@ -13,7 +13,11 @@ setup spread:
 - ``no rescue``: the negative correlations between far exposures set to 0 (a setup that darkens
   a face at one exposure no longer saves it at another);
 - ``shared 0.8``: that, and κ = 0.8 (a face's scans from several poses move together more);
-- ``independent exposures``: no correlation between exposures at all (the model before session 15).
+- ``independent exposures``: no correlation between exposures at all (the model before session 15);
+- ``face error λ``: a part λ of each face's latent shared by all its scans, at every exposure and
+  pose (the network's own error on the face, which no exposure undoes): correlations between
+  exposures c → λ + (1 − λ) c, κ → λ + (1 − λ) κ, for λ = 0.15 (the sharing measured across
+  setups, session 13) and 0.3.
 
 Per face too: the model's rate of meeting the face against the twin's. Scores per variant: the
 mean signed error of the estimate (estimate − twin), the mean absolute error, and the binomial
@@ -48,10 +52,15 @@ def variants(spread: dict) -> dict:
     clipped = None
     if corr:
         clipped = {**corr, "stops": {k: max(0.0, float(v)) for k, v in corr["stops"].items()}}
-    return {"fitted": (spread["rho"], spread["kappa"], corr),
-            "no rescue": (spread["rho"], spread["kappa"], clipped),
-            "shared 0.8": (spread["rho"], max(0.8, spread["kappa"]), clipped),
-            "independent exposures": (spread["rho"], spread["kappa"], None)}
+    out = {"fitted": (spread["rho"], spread["kappa"], corr),
+           "no rescue": (spread["rho"], spread["kappa"], clipped),
+           "shared 0.8": (spread["rho"], max(0.8, spread["kappa"]), clipped),
+           "independent exposures": (spread["rho"], spread["kappa"], None)}
+    if corr:
+        for lam in (0.15, 0.3):
+            shared = {**corr, "stops": {k: lam + (1 - lam) * float(v) for k, v in corr["stops"].items()}}
+            out[f"face error {lam}"] = (spread["rho"], lam + (1 - lam) * spread["kappa"], shared)
+    return out
 
 
 def executions(files) -> dict:
