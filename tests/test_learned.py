@@ -265,3 +265,8 @@ def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):
         predict_features(fs, ck, part.n_triangles)
     with pytest.raises(ValueError, match="feature group"):
         train(files, tmp_path / "g7.pt", group=7, epochs=1)
+    from vpp.cli import main
+
+    assert main(["train", str(out), "--out", str(tmp_path / "bad.pt"), "--group", "6", "--nominal-scale", "0",
+                 "-q"]) == 2
+    assert not (tmp_path / "bad.pt").exists()

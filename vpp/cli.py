@@ -344,6 +344,8 @@ def cmd_train(args) -> int:
     from vpp.coverage.train import train
 
     say = _progress(args.quiet)
+    if not args.nominal_scale > 0:
+        raise ConfigError(f"--nominal-scale must be > 0, got {args.nominal_scale}")
     files = _scan_files(args.datasets)
     val = _scan_files(args.val) if args.val else None
     out = Path(args.out)

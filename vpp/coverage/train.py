@@ -27,13 +27,11 @@ BETA = 1 / np.sqrt(2)
 #: The feature groups of the ablation (columns of the 54 features, see FEATURE_NAMES):
 #: 1 geometry (F_point), 2 + scan configuration (F_scan), 3 + pattern intensities,
 #: 4 + phases, 5 + flat-light intensities (all 54, the paper's network).
-#: 6 (ours, beyond the paper): the 54 and :data:`NOMINAL_FEATURE`, the share of the voxel's
-#: triangles that the nominal virtual scanner itself decodes and triangulates. The network then
-#: learns where reality departs from the nominal simulation instead of rediscovering the
-#: simulation from its raw fringe intensities.
+#: 6 (ours, beyond the paper): the 54 and a 55th, the share of the voxel's triangles that the
+#: nominal virtual scanner itself decodes and triangulates (the dataset's ``nominal``, 0 or 1 per
+#: triangle). The network then learns where reality departs from the nominal simulation instead of
+#: rediscovering the simulation from its raw fringe intensities.
 GROUPS = {1: slice(0, 6), 2: slice(0, 21), 3: slice(0, 47), 4: slice(0, 50), 5: slice(0, 54), 6: slice(0, 55)}
-#: The 55th input of group 6 (per triangle 0 or 1; per voxel the mean).
-NOMINAL_FEATURE = "nominal_decoded"
 #: The nominal simulation's image scale for group 6 when a checkpoint does not say (the datasets'
 #: ``vpp dataset --scale`` of every shipped recipe).
 NOMINAL_SCALE = 0.25
@@ -424,6 +422,10 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     from vpp.coverage.net import build_model, save_checkpoint
     from vpp.coverage.voxels import Normalizer
 
+    if group not in GROUPS:
+        raise ValueError(f"feature group must be one of {sorted(GROUPS)}, got {group}")
+    if not nominal_scale > 0:
+        raise ValueError(f"nominal_scale must be > 0, got {nominal_scale}")
     say = progress or (lambda m_: None)
     # Sparse gather/scatter with several threads on a small, loaded machine was measured 10–100×
     # slower than one thread: leave one core to the rest of the machine.
@@ -442,8 +444,6 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     va = load_samples(sorted(map(str, val_files)), voxel_size)
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
-    if group not in GROUPS:
-        raise ValueError(f"feature group must be one of {sorted(GROUPS)}, got {group}")
     normalizer = Normalizer.fit([s.feats[:, :max(n_inputs(group), 54)] for s in tr], centre_points=centre_points)
     in_ch = GROUPS[group].stop - GROUPS[group].start
     config = {"type": model_type, "m": m, "depth": depth}
