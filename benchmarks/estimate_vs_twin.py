@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from setups_holdout import plan_scans  # the same scans, keys and draws as benchmarks/setups_holdout.py
+
 from vpp.coverage.predict import load_predictor
-from vpp.coverage.visibility import visible
-from vpp.planning.expected import SETUP_PER_FACE, holdout_setups, pose_key, sampled_mask
+from vpp.planning.expected import SETUP_PER_FACE, holdout_setups, sampled_mask
 from vpp.planning.plan import face_requirements
 from vpp.planning.roi import load_roi
-from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
 
@@ -84,21 +84,6 @@ def executions(files) -> dict:
     return out
 
 
-def plan_probabilities(pred, part, scanner, plan: dict):
-    """Each scan's calibrated probabilities, the poses traced once for all their exposures."""
-    by_pose: dict = {}
-    for k, q in enumerate(plan["poses"]):
-        by_pose.setdefault(pose_key(q["T_part_scanner"]), []).append(k)
-    probs = [None] * len(plan["poses"])
-    for ks in by_pose.values():
-        T = np.asarray(plan["poses"][ks[0]]["T_part_scanner"], float)
-        exps = [float(plan["poses"][k]["exposure_us"]) for k in ks]
-        cfg = ScanConfig(T, exps[0])
-        for k, p in zip(ks, pred.expected(part, scanner, cfg, exps, visible=visible(part, scanner, cfg))):
-            probs[k] = p
-    return probs
-
-
 def loglik(k: int, n: int, p: float) -> float:
     p = min(max(p, 0.5 / n), 1 - 0.5 / n)
     return k * np.log(p) + (n - k) * np.log(1 - p)
@@ -128,10 +113,7 @@ def main() -> None:
             parts[part_name] = (part, roi, sampled_mask(part.face_ids, roi.mask(part), 0, SETUP_PER_FACE))
         part, roi, within = parts[part_name]
         plan = json.loads((ROOT / path).read_text())
-        probs = plan_probabilities(pred, part, scanner, plan)
-        keys = [100_000 + k for k in range(len(probs))]
-        levels = [int(round(float(q["exposure_us"]))) for q in plan["poses"]]
-        views = [pose_key(q["T_part_scanner"]) for q in plan["poses"]]
+        probs, keys, levels, views = plan_scans(pred, part, scanner, plan)
         est = {}
         for name, (rho, kappa, corr) in vs.items():
             est[name] = holdout_setups(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within,

@@ -30,6 +30,19 @@ from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
 
 
+def plan_scans(pred, part, scanner, plan: dict):
+    """What :func:`vpp.planning.expected.holdout_setups` needs of a plan's scans: each scan's
+    calibrated probabilities, its draws' key (100000 + its index), its exposure level and its robot
+    pose (:func:`vpp.planning.expected.pose_key`)."""
+    probs, keys, levels = [], [], []
+    for k, q in enumerate(plan["poses"]):
+        cfg = ScanConfig(np.asarray(q["T_part_scanner"], float), float(q["exposure_us"]))
+        probs.append(pred.expected(part, scanner, cfg, [cfg.exposure_us], visible=visible(part, scanner, cfg))[0])
+        keys.append(100_000 + k)
+        levels.append(int(round(cfg.exposure_us)))
+    return probs, keys, levels, [pose_key(q["T_part_scanner"]) for q in plan["poses"]]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("plan", help="plan.json")
@@ -47,20 +60,13 @@ def main() -> None:
     pred = load_predictor(args.model)
     spread = pred.checkpoint.meta["setup_spread"]
     within = sampled_mask(part.face_ids, roi.mask(part), 0, SETUP_PER_FACE)
-    scanner = Scanner.preset()
-    probs, keys, levels = [], [], []
-    for k, q in enumerate(plan["poses"]):
-        cfg = ScanConfig(np.asarray(q["T_part_scanner"], float), float(q["exposure_us"]))
-        probs.append(pred.expected(part, scanner, cfg, [cfg.exposure_us], visible=visible(part, scanner, cfg))[0])
-        keys.append(100_000 + k)
-        levels.append(int(round(cfg.exposure_us)))
+    probs, keys, levels, views = plan_scans(pred, part, Scanner.preset(), plan)
     corr = spread.get("exposure_correlation")
     print(f"{args.plan}: {len(probs)} scans; setup spread rho {spread['rho']:.2f}, kappa {spread['kappa']:.2f}, "
           f"between exposures {corr['stops'] if corr else 'independent'}")
     for seed in args.seeds:
         r = holdout_setups(probs, keys, levels, part.face_ids, part.areas, face_requirements(roi), within, seed,
-                           args.setups, spread["rho"], spread["kappa"],
-                           [pose_key(q["T_part_scanner"]) for q in plan["poses"]], spread.get("exposure_correlation"))
+                           args.setups, spread["rho"], spread["kappa"], views, spread.get("exposure_correlation"))
         ranked = sorted(r["faces"].items(), key=lambda t: t[1])
         faces = ", ".join(f"{f} {v:.3f}" for f, v in ranked[:args.faces or len(ranked)])
         print(f"seed {seed}: every face met in {r['met']:.1%} of {args.setups} setups; "
