@@ -113,10 +113,9 @@ def predict_blocks(tri, geo, lights, checkpoint, n_triangles: int, nominal=None)
         v = voxelize(geo[:, :3], geo, None, vs)
         cols = GROUPS[group]
         feats = np.empty((len(v.coords), len(lights), cols.stop - cols.start))
+        decoded = v.means(np.asarray(nominal, np.float64).T) if group == 6 else None     # (V, E)
         for e, light in enumerate(lights):
-            parts = [v.features, v.means(light)]
-            if group == 6:
-                parts.append(v.means(np.asarray(nominal[e], np.float64)[:, None]))
+            parts = [v.features, v.means(light)] + ([decoded[:, e:e + 1]] if group == 6 else [])
             feats[:, e] = checkpoint.normalizer.transform(np.concatenate(parts, axis=1))[:, cols]
         x = SparseTensor(torch.cat([torch.zeros((len(v.coords), 1), dtype=torch.long),
                                     torch.as_tensor(v.coords, dtype=torch.long)], 1),

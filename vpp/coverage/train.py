@@ -37,11 +37,6 @@ GROUPS = {1: slice(0, 6), 2: slice(0, 21), 3: slice(0, 47), 4: slice(0, 50), 5: 
 NOMINAL_SCALE = 0.25
 
 
-def n_inputs(group: int) -> int:
-    """How many raw feature columns group ``group`` reads (and its normaliser maps)."""
-    return GROUPS[group].stop
-
-
 def metrics(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
     """Recall, precision, accuracy and Fβ (β = 1/√2) of boolean predictions against labels."""
     pred, label = np.asarray(pred, bool), np.asarray(label, bool)
@@ -444,7 +439,9 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
     va = load_samples(sorted(map(str, val_files)), voxel_size)
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
-    normalizer = Normalizer.fit([s.feats[:, :max(n_inputs(group), 54)] for s in tr], centre_points=centre_points)
+    # the normaliser maps the 54 features for groups 1-5 (as every older checkpoint), 55 for group 6
+    width = GROUPS[max(group, 5)].stop
+    normalizer = Normalizer.fit([s.feats[:, :width] for s in tr], centre_points=centre_points)
     in_ch = GROUPS[group].stop - GROUPS[group].start
     config = {"type": model_type, "m": m, "depth": depth}
     if model_type != "unet_coords":  # the U-Net baseline reads the voxel coordinates only
