@@ -573,9 +573,13 @@ def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, s
 
     seeds = scenario_seeds(seed, k + m)[k:]
     say(f"hold-out: the plan under {m} what-if setups it was not made with")
+    # only the plan's views are scanned, each at all its short-listed exposures (one rendering and
+    # one registration per view, as in the instance: the same scans, the same cache entries)
+    views = {cands[i].view for i in chosen}
+    rows = [int(r) for r in rows if cands[r].view in views]
     S = scenario_matrices(part, scanner, [cands[i] for i in rows], roi_mask, seeds, scale=scale, progress=say,
                           cache_dir=cache_dir, workers=workers)
-    at = {int(r): n for n, r in enumerate(rows)}
+    at = {r: n for n, r in enumerate(rows)}
     sel = [at[i] for i in chosen]
     areas = part.areas[roi_mask]
     met = np.array([bool(setups_met(M, areas, groups, sel, len(groups), redundancy)[1][0]) for M in S])
