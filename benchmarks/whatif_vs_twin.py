@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimate_vs_twin import executions  # the executions of one plan pooled over files
 from first_time_right import _draw, _draw_init  # an execution, as the benchmark makes it
 
 from vpp.coverage.visibility import visible
@@ -66,22 +67,19 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/whatif_vs_twin.json"))
     args = ap.parse_args()
     scanner = Scanner.preset()
-    runs: dict = {}                                   # (part, plan path) → {draw: twin ok}, twin face rates
+    runs = executions(args.executions)                # (part, plan path) → counts, per-face [met, n]
     for f in map(Path, args.executions):
-        d = json.loads(f.read_text())
         outcome = twin_draws(f)
-        for key, r in d["results"].items():
+        for key, r in json.loads(f.read_text())["results"].items():
             part, _, path = key.partition("/")
-            e = runs.setdefault((part, path), {"draws": {}, "faces": {}})
-            first, n = int(r.get("first_draw", 0)), int(r["draws"])
-            for draw in range(first, first + n):
+            if (part, path) not in runs:              # its plan file is not there: nothing to scan
+                continue
+            e = runs[(part, path)]
+            first = int(r.get("first_draw", 0))
+            for draw in range(first, first + int(r["draws"])):
                 if draw not in outcome:
                     raise SystemExit(f"whatif_vs_twin.py: {f.with_suffix('.log')}: draw {draw} not in the log")
-                e["draws"][draw] = outcome[draw]
-            for face, v in r["faces"].items():
-                m = e["faces"].setdefault(face, [0, 0])
-                m[0] += int(round(v["met"] * n))
-                m[1] += n
+                e.setdefault("draws", {})[draw] = outcome[draw]
     rows = []
     for (part_name, path), e in sorted(runs.items()):
         part = load_part(EXAMPLES / part_name / "part.step", edge_length=1.0)
@@ -130,7 +128,8 @@ def main() -> None:
                 "faces": {str(f): faces[f] / len(draws) for f in req}}
             short = [f"{f} {faces[f] / len(draws):.2f}/{row['twin_faces'].get(str(f), float('nan')):.2f}"
                      for f in req if faces[f] < len(draws) or row["twin_faces"].get(str(f), 1) < 1]
-            print(f"{part_name} {Path(path).name} {'execution' if args.execution else 'what-if'} scale {scale}: twin {sum(twin)}/{len(twin)}, what-if "
+            mode = "execution" if args.execution else "what-if"
+            print(f"{part_name} {Path(path).name} {mode} scale {scale}: twin {sum(twin)}/{len(twin)}, what-if "
                   f"{sum(ok)}/{len(ok)}, same verdict in {agree:.0%} of draws (what-if only "
                   f"{row['whatif'][str(scale)]['whatif_only']}, twin only {row['whatif'][str(scale)]['twin_only']}); "
                   f"faces what-if/twin: {', '.join(short) or 'every face met in every draw'}", flush=True)
