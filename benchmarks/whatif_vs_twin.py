@@ -33,6 +33,7 @@ import numpy as np
 
 from estimate_vs_twin import executions  # the executions of one plan pooled over files
 from first_time_right import _draw, _draw_init  # an execution, as the benchmark makes it
+from first_time_right import met as face_met  # its verdict per face
 
 from vpp.coverage.visibility import visible
 from vpp.parallel import pool_map
@@ -114,8 +115,7 @@ def main() -> None:
                     for _ in visits:
                         for idx in next(got):
                             covered[idx] = True
-                met = {f: part.areas[(part.face_ids == f) & covered].sum()
-                       >= r * part.areas[part.face_ids == f].sum() - 1e-9 for f, r in req.items()}
+                met = face_met(part, covered, req)
                 ok.append(all(met.values()))
                 for f, m in met.items():
                     faces[f] += int(m)
