@@ -594,3 +594,46 @@ def test_most_blocks_searches_small_sizes_exhaustively(rng):
                 if size <= len(beam):
                     short += beam[size - 1][1] < met
     assert short >= 1
+
+
+def test_compressed_instance_gives_every_plan_the_same_coverage(rng):
+    """``compress`` merges equal columns within the same groups only: on instances with few
+    distinct columns and overlapping groups, every subset of rows covers each group by the same
+    fraction (redundancy 1 and 2) as on the triangles, the optimum and most_blocks' answers are
+    the same, and the columns shrink; two triangles with equal columns in different groups stay
+    apart (merged, a group would gain its neighbour's area)."""
+    import itertools
+
+    from vpp.planning.setcover import compress, most_blocks
+
+    shrunk = 0
+    for trial in range(20):
+        n_c, blocks = int(rng.integers(3, 7)), int(rng.integers(1, 4))
+        A, areas, base = random_instance(rng, n_c=n_c, n_t=40, distinct=5)
+        A = np.hstack([A] + [A[:, rng.permutation(40)] for _ in range(blocks - 1)])
+        groups = [(idx + b * 40, r) for b in range(blocks) for idx, r in base]
+        other = [(idx, min(1.0, r + 0.1)) for idx, r in groups]          # a second list, same triangles
+        Ac, ac, (gc, oc) = compress(A, np.tile(areas, blocks), [groups, other])
+        assert [r for _, r in gc] == [r for _, r in groups] and [r for _, r in oc] == [r for _, r in other]
+        assert Ac.shape[0] == n_c and Ac.shape[1] == len(ac) <= A.shape[1]
+        shrunk += Ac.shape[1] < A.shape[1]
+        for k in (1, 2):
+            for s in range(n_c + 1):
+                for sel in itertools.combinations(range(n_c), s):
+                    np.testing.assert_allclose(group_coverage(Ac, ac, gc, sel, k),
+                                               group_coverage(A, np.tile(areas, blocks), groups, sel, k), atol=1e-12)
+        assert len(solve(Ac, ac, gc).chosen) == len(solve(A, np.tile(areas, blocks), groups).chosen), trial
+        if blocks > 1:
+            got = most_blocks(Ac, ac, gc, blocks, 3)
+            ref = most_blocks(A, np.tile(areas, blocks), groups, blocks, 3)
+            assert [m for _, m, _ in got] == [m for _, m, _ in ref], trial
+    assert shrunk >= 15
+    # equal columns, different groups: group 0 holds triangle 0 only (1 mm² of 1), group 1 both
+    # others; merging triangles 0 and 1 would give group 0 two of three mm² instead of all
+    A = np.array([[1, 1, 0], [0, 0, 1]], bool)
+    Ac, ac, (gc,) = compress(A, np.array([1.0, 2.0, 3.0]), [[(np.array([0]), 1.0), (np.array([1, 2]), 0.5)]])
+    assert Ac.shape[1] == 3
+    np.testing.assert_allclose(group_coverage(Ac, ac, gc, [0]), [1.0, 0.4])
+    # a triangle in no group drops out
+    Ac, ac, (gc,) = compress(A, np.array([1.0, 2.0, 3.0]), [[(np.array([0, 1]), 1.0)]])
+    assert Ac.shape[1] == 1 and ac.tolist() == [3.0]

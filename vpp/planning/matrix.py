@@ -194,7 +194,7 @@ def exposure_sets(A: sparse.csr_matrix, candidates: list[Candidate], per_pose: i
     r = np.repeat(np.arange(len(extra)), [len(m) for m in extra])
     c = np.concatenate([np.asarray(m) for m in extra])
     S = sparse.csr_matrix((np.ones(len(r)), (r, c)), shape=(len(extra), len(candidates)))
-    U = sparse.csr_matrix((S @ A.astype(float)) > 0)
+    U = sparse.csr_matrix(S, dtype=bool) @ A                        # boolean product: the union, no counts
     cost_all = None if cost is None else np.array([float(np.sum(np.asarray(cost)[list(m)])) for m in members])
     return sparse.vstack([A, U], format="csr"), members, cost_all
 

@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from scipy import sparse
 
 from vpp.planning import SIMULATED_SCALE
 from vpp.planning.candidates import generate_candidates
@@ -187,7 +188,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
     from vpp.planning.expected import (PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, pose_key, sampled_mask,
                                        setup_instance)
-    from vpp.planning.setcover import _objective_weights, group_coverage, most_blocks, scan_order, solve
+    from vpp.planning.setcover import _objective_weights, compress, group_coverage, most_blocks, scan_order, solve
 
     if learned_objective not in LEARNED_OBJECTIVES:
         raise ValueError(f"learned_objective must be one of {LEARNED_OBJECTIVES}, got {learned_objective!r}")
@@ -276,6 +277,12 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 cache_dir, robust_margin, workers,
                 plain=(areas, [(idx, BEST_EFFORT * best[g] if g in unmet_groups else r)
                                for g, (idx, r) in enumerate(groups)]))
+        if robust or setups or expected or (exposures_per_pose > 1 and coverage != "fov"):
+            # the instance on its distinct columns (exact, setcover.compress): the blocks of the
+            # setups repeat the ROI, and the exposure sets below are unions of up to N rows each
+            n_columns = A_opt.shape[1]
+            A_opt, areas_opt, (groups_opt, groups_plan) = compress(A_opt, areas_opt, [groups_opt, groups_plan])
+            say(f"set cover: {n_columns} triangle columns, {A_opt.shape[1]} distinct")
         # one robot pose at several exposures (multiple-exposure mode): each set of a view's
         # exposures is one more element of the cover, whose size is then the robot poses
         members = [(int(i),) for i in rows]
@@ -295,6 +302,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 # each get its chance (measured: two exposures three or more stops apart are anti-
                 # correlated, the one saves the other; benchmarks/RESULTS.md, session 15)
                 cost_opt = None
+        # one CSC copy that every solver below reads as it is (setcover._check converts anything else)
+        A_opt = sparse.csc_matrix(A_opt, dtype=bool) if sparse.issparse(A_opt) else A_opt
         res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
                     time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
         chosen = list(res.chosen)

@@ -189,6 +189,13 @@ def _check(A, areas, groups, cost=None):
     return A, areas, out, cost
 
 
+def _row_counts(M: sp.spmatrix, chosen) -> np.ndarray:
+    """(n_columns,) int64: how many of the rows ``chosen`` of the sparse ``M`` cover each column.
+    Rows taken from a CSC matrix as it is: converting a robust instance to CSR for a few rows
+    would copy all of it each time."""
+    return np.asarray(M[np.asarray(chosen, np.int64), :].sum(axis=0)).ravel().astype(np.int64)
+
+
 def group_coverage(A, areas, groups, chosen, redundancy: int = 1) -> np.ndarray:
     """(n_groups,) fraction of each group's face area covered by the union of ``chosen`` poses
     (with ``redundancy`` k: by k of them, or by all candidates that cover the triangle).
@@ -199,7 +206,7 @@ def group_coverage(A, areas, groups, chosen, redundancy: int = 1) -> np.ndarray:
     chosen = np.asarray(list(chosen), np.int64)
     covered = np.zeros(A.shape[1], bool)
     if chosen.size:
-        count = np.asarray(A.tocsr()[chosen].sum(axis=0)).ravel()
+        count = _row_counts(A, chosen)
         need = np.minimum(int(redundancy), np.diff(A.indptr))
         covered = (count >= need) & (count > 0)
     out = np.ones(len(groups))
@@ -238,22 +245,68 @@ def _signatures(A_sel: sp.csc_matrix, chunk: int = 16384) -> np.ndarray:
     return inverse.ravel()
 
 
+def compress(A, areas, group_lists):
+    """The same set-cover instance on fewer columns: triangles whose columns of ``A`` are equal
+    and that belong to the same groups of every list of ``group_lists`` become one column, of
+    their summed area; triangles in no group drop out. Every group's coverage by any choice of
+    rows (and with any redundancy: equal columns have equal counts) is then what it was, so
+    every solver here gives the same answer on it; only the triangle-level columns are gone.
+
+    A robust instance repeats the ROI in each of its K + 1 blocks, and its exposure sets take
+    the union of up to seven rows each (:func:`vpp.planning.matrix.exposure_sets`: 3 048 rows for
+    24 views at seven exposures). On the stair (25.5 k ROI triangles a block) under 4 what-if
+    setups, 128 k columns are 73 k distinct ones; compressed first, the sets are formed on those.
+
+    Returns ``(A (n_rows, n_columns) CSC bool, areas (n_columns,), [groups remapped, one list per
+    list given, requirements unchanged])``."""
+    A = sp.csc_matrix(A, dtype=bool) if sp.issparse(A) else sp.csc_matrix(np.asarray(A, bool))
+    n_t = A.shape[1]
+    areas = np.asarray(areas, float)
+    r, c, off = [], [], 0
+    for groups in group_lists:
+        for g, (idx, _) in enumerate(groups):
+            idx = np.unique(np.asarray(idx, np.int64).ravel())
+            r.append(np.full(len(idx), off + g, np.int64))
+            c.append(idx)
+        off += len(groups)
+    r = np.concatenate(r) if r else np.zeros(0, np.int64)
+    c = np.concatenate(c) if c else np.zeros(0, np.int64)
+    M = sp.csc_matrix((np.ones(len(r), bool), (r, c)), shape=(off, n_t))
+    used = np.flatnonzero(np.diff(M.indptr) > 0)
+    labels = _signatures(sp.vstack([A[:, used], M[:, used]], format="csc")) if len(used) else np.zeros(0, np.int64)
+    n_e = int(labels.max(initial=-1)) + 1
+    _, first = np.unique(labels, return_index=True)
+    column = np.full(n_t, -1, np.int64)
+    column[used] = labels
+    A_c = A[:, used[first]]
+    areas_c = np.bincount(labels, weights=areas[used], minlength=n_e)
+    remapped = [[(np.unique(column[np.unique(np.asarray(idx, np.int64).ravel())]), req) for idx, req in groups]
+                for groups in group_lists]
+    return A_c, areas_c, remapped
+
+
 def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True, redundancy: int = 1) -> _Model:
     tri = np.unique(np.concatenate([g[0] for g in groups])) if groups else np.zeros(0, np.int64)
-    A_sel = A[:, tri]
+    # columns selected only where the selection drops some (a robust instance's matrix is
+    # gigabytes: each copy counts); sel sorted and unique, so its ends say whether it is all
+    every = lambda sel, n: len(sel) == n and (n == 0 or (sel[0] == 0 and sel[-1] == n - 1))  # noqa: E731
+    A_sel = A if every(tri, A.shape[1]) else A[:, tri]
     nnz = np.diff(A_sel.indptr)
     keep = nnz > 0                                          # uncovered triangles drop out
+    kept = np.flatnonzero(keep)
+    A_kept = A_sel if every(kept, A_sel.shape[1]) else A_sel[:, kept]
     element = np.full(A.shape[1], -1, np.int64)
     if merge:
-        labels = _signatures(A_sel[:, np.flatnonzero(keep)])
+        labels = _signatures(A_kept)
         uniq, first = np.unique(labels, return_index=True)
         element[tri[keep]] = labels
-        B = A_sel[:, np.flatnonzero(keep)[first]]
+        B = A_kept if np.array_equal(first, np.arange(A_kept.shape[1])) else A_kept[:, first]
         n_e = len(uniq)
     else:
-        element[tri[keep]] = np.arange(int(keep.sum()))
-        B = A_sel[:, np.flatnonzero(keep)]
-        n_e = int(keep.sum())
+        element[tri[keep]] = np.arange(len(kept))
+        B = A_kept
+        n_e = len(kept)
+    del A_sel, A_kept
     r, c, v = [], [], []
     face_area = np.zeros(len(groups))
     req = np.zeros(len(groups))
@@ -288,7 +341,7 @@ def _count(model: _Model, chosen) -> np.ndarray:
     chosen = list(chosen)
     if not chosen:
         return np.zeros(model.B.shape[1], np.int64)
-    return np.asarray(model.B.tocsr()[chosen].sum(axis=0)).ravel().astype(np.int64)
+    return _row_counts(model.B, chosen)
 
 
 def _covered_by(model: _Model, chosen) -> np.ndarray:
@@ -833,8 +886,9 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
     pool = np.arange(n_c) if search is None else np.flatnonzero(np.asarray(search, bool))
     labels = None if exclusive is None else np.asarray(exclusive, np.int64)
     tie = np.zeros(n_c) if cost is None else np.asarray(cost, float) / (float(np.max(cost)) + 1.0) * 1e-6
-    rows = model.B.tocsr()
-    B = rows[pool].astype(float)                               # (n_pool, n_e)
+    rows = model.B[pool, :].tocsr()                            # (n_pool, n_e): the pool's rows only
+    at = {int(j): i for i, j in enumerate(pool)}
+    B = rows.astype(float)
     Wt = model.W.T.tocsr()                                     # (n_e, n_g)
     req = np.where(model.active, model.required, 0.0)
     scale = np.where(model.active, 1.0 / np.maximum(model.required, 1e-300), 0.0)
@@ -863,7 +917,7 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
                 key = tuple(sorted(chosen + (int(pool[k]),)))
                 if key not in children:
                     c2 = count.copy()
-                    c2[rows[int(pool[k])].indices] += 1
+                    c2[rows[int(k)].indices] += 1
                     children[key] = (float(score[k] - tie[pool[k]]), int(met[k]), c2)
         if not children:
             break
@@ -880,7 +934,7 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
             elif found[0] != list(best[0][0]):
                 key = tuple(found[0])
                 if key not in dict(states):
-                    c2 = np.asarray(rows[list(key)].sum(axis=0)).ravel().astype(np.int64)
+                    c2 = np.asarray(rows[[at[j] for j in key]].sum(axis=0)).ravel().astype(np.int64)
                     states = [(key, c2)] + states[:beam - 1]
                 out.append((list(key), int(found[1]), True))
             else:
