@@ -1,8 +1,9 @@
 """The best plan of N robot poses in hindsight: how many of the twin's executions any one plan
 of a short list can meet, knowing every execution's setup.
 
-    python benchmarks/hindsight.py [--part stair] [--draws 20] [--shortlist 48] [--scale 0.25]
+    python benchmarks/hindsight.py [--part stair] [--draws 20] [--shortlist 24] [--scale 0.25]
                                    [--max-poses 3] [--plans PLAN.json ...] [--workers 2]
+                                   [--plan-out PLAN.json]
 
 ``vpp plan --robust K`` chooses poses for K what-if setups of its own and hopes that a new setup
 behaves like them. This asks the question the other way round, as an upper bound: it scans each
@@ -12,15 +13,17 @@ all the view's exposures registered together) under *the executions' own setups*
 view j from scan seed 10000·draw + 7·j), and searches every plan of 1..``--max-poses`` views
 (:func:`vpp.planning.setcover.exhaustive_blocks`, one block per draw, every exposure of a chosen
 view taken) for the one that meets every face in the most draws. No planner that picks its poses
-from that short list before the executions can do better, up to the what-if's own error (at the
-executions' scale 0.25 it agreed with the executions' verdicts in 85–90 % of draws and was never
-optimistic; benchmarks/RESULTS.md, session 18): the bound is on the safe side where it says
-"met", and a draw it calls unmet may still be met by the twin.
+from that short list before the executions can do better, up to the what-if's own error: with
+the executions' pose errors, at their scale 0.25, it gave the executions' verdicts in 85–90 % of
+draws and was never optimistic (``whatif_vs_twin.py``, session 18); with this script's pose
+errors it calls about five of 20 draws short that the twin met and one or two met that the twin
+failed (benchmarks/RESULTS.md, session 19). ``--plan-out`` writes the best plan as a plan.json,
+so that ``first_time_right.py`` executes it on the twin itself.
 
 The short list is the planner's (:func:`vpp.planning.robust.shortlist_views` on the shipped
 model's coverage matrix of every reachable candidate, the greedy plan's views first), so its first
-24 views are those of ``--shortlist 24``; the bound is reported for the first 24 and for all of
-them. ``--plans``: executed plans whose robot poses join the pool and are scored on the same
+24 views are those of ``--shortlist 24``; a longer list's bound is reported for its first 24
+views and for all of them. ``--plans``: executed plans whose robot poses join the pool and are scored on the same
 scans. Writes ``benchmarks/results/hindsight.json``.
 """
 
@@ -39,9 +42,9 @@ from vpp.coverage.predict import load_predictor
 from vpp.coverage.visibility import visible
 from vpp.parallel import pool_map
 from vpp.planning.matrix import coverage_matrix
-from vpp.planning.plan import face_requirements, placed, reachable_candidates, robot_visits
+from vpp.planning.plan import Plan, PlannedPose, face_requirements, placed, reachable_candidates, robot_visits
 from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
-from vpp.planning.robust import shortlist_views
+from vpp.planning.robust import setups_met, shortlist_views
 from vpp.planning.roi import load_roi
 from vpp.planning.setcover import exhaustive_blocks, greedy_cover
 from vpp.planning.whatif import _scan, _scan_init
@@ -55,29 +58,30 @@ EXPOSURES = (250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0)
 
 
 def pool(part, roi_mask, scanner, workers: int, say):
-    """The planner's reachable candidates at the seven exposures and the shipped model's coverage
-    matrix of them (what :func:`vpp.planning.plan.plan` short-lists from)."""
+    """The planner's reachable candidates at the seven exposures, their views' joints, and the
+    shipped model's coverage matrix of them (what :func:`vpp.planning.plan.plan` short-lists from)."""
     robot = Robot(part_in_base=part_placement(DEFAULT_T_BASE_PART[:3, 3], "+z", 0.0))
     part_p, robot, turn, _ = placed(part, robot)
     if turn is not None:
         raise SystemExit("hindsight.py: a part planned turned is not handled here")
-    cands, _, _ = reachable_candidates(part_p, scanner, roi_mask, robot, "learned", 0,
-                                       {"exposures_us": EXPOSURES}, say)
+    cands, joints, _ = reachable_candidates(part_p, scanner, roi_mask, robot, "learned", 0,
+                                            {"exposures_us": EXPOSURES}, say)
     A = coverage_matrix(part_p, scanner, cands, roi_mask, "learned", seed=0, predictor=load_predictor(),
                         progress=say, workers=workers)
-    return cands, A
+    return cands, joints, A
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--part", default="stair")
     ap.add_argument("--draws", type=int, default=20)
-    ap.add_argument("--shortlist", type=int, default=48)
+    ap.add_argument("--shortlist", type=int, default=24)
     ap.add_argument("--scale", type=float, default=0.25, help="what-if scale (the executions': 0.25)")
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--max-poses", type=int, default=3)
     ap.add_argument("--plans", nargs="*", default=[], help="executed plans scored on the same scans")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--plan-out", default=None, help="write the best --max-poses plan of the whole list there")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/hindsight.json"))
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -90,7 +94,7 @@ def main() -> None:
     req = face_requirements(roi)
     areas = part.areas[roi_idx]
     groups = [(np.flatnonzero(part.face_ids[roi_idx] == f), r) for f, r in sorted(req.items())]
-    cands, A = pool(part, mask, scanner, args.workers, say)
+    cands, joints, A = pool(part, mask, scanner, args.workers, say)
     first = greedy_cover(A, areas, groups, cost=np.array([1e-3 * np.log(c.exposure_us) for c in cands]))
     views = shortlist_views(A, areas, groups, cands, args.shortlist, first)
     Ts = [next(c.T_part_scanner for c in cands if c.view == v) for v in views]
@@ -140,53 +144,60 @@ def main() -> None:
                 M[j, local[tri]] = True
         blocks.append(M)
     n = len(roi_idx)
+    # every draw a block of one stacked instance (module robust): per draw, does a plan meet it?
+    A_all = sparse.csr_matrix(np.hstack(blocks))
+    areas_all = np.tile(areas, args.draws)
+    groups_all = [(idx + d * n, r) for d in range(args.draws) for idx, r in groups]
+    draws_met = lambda chosen: setups_met(A_all, areas_all, groups_all, list(chosen), len(groups))[1]  # noqa: E731
     out = {"part": args.part, "draws": args.draws, "scale": args.scale, "exposures_us": list(EXPOSURES),
            "views": [int(v) for v in views], "bound": {}, "plans": {}}
+    best = []
     for size_pool in sorted({min(24, len(views)), len(views)}):
         search = np.zeros(len(Ts), bool)
         search[:size_pool] = True
         # a draw in which even every view of the list together leaves a face short is met by no
-        # plan (the search would not count that face there: it leaves unreachable groups out)
-        every = draws_met([M[:size_pool] for M in blocks], areas, groups, range(size_pool))
-        live = [d for d in range(args.draws) if every[d]]
-        row = {"draws_any_plan_of_every_view": int(sum(every))}
-        if live:
-            A_all = sparse.csr_matrix(np.hstack([blocks[d] for d in live]))
-            areas_all = np.tile(areas, len(live))
-            groups_all = [(idx + b * n, r) for b in range(len(live)) for idx, r in groups]
+        # plan; the search leaves it out (it would not count the faces no plan can meet there)
+        every = draws_met(range(size_pool))
+        live = np.flatnonzero(every)
+        cols = np.concatenate([np.arange(d * n, (d + 1) * n) for d in live]) if len(live) else np.zeros(0, int)
+        live_groups = [(idx + b * n, r) for b in range(len(live)) for idx, r in groups]
+        row = {"draws_any_plan_of_every_view": int(every.sum())}
         for k in range(1, args.max_poses + 1):
-            found = exhaustive_blocks(A_all, areas_all, groups_all, len(live), k, search=search) if live else None
-            chosen = found[0] if found is not None else []
-            ok = draws_met(blocks, areas, groups, chosen)
-            row[str(k)] = {"views": [names[j] for j in chosen], "draws_met": int(sum(ok)), "met": ok}
-            say(f"short list of {size_pool}: the best {k}-pose plan in hindsight meets {sum(ok)} of {args.draws} "
-                f"draws ({', '.join(names[j] for j in chosen)})")
+            found = (exhaustive_blocks(A_all[:, cols], areas_all[cols], live_groups, len(live), k, search=search)
+                     if len(live) else None)
+            best = found[0] if found is not None else []
+            ok = draws_met(best)
+            row[str(k)] = {"views": [names[j] for j in best], "draws_met": int(ok.sum()), "met": ok.tolist()}
+            say(f"short list of {size_pool}: the best {k}-pose plan in hindsight meets {ok.sum()} of {args.draws} "
+                f"draws ({', '.join(names[j] for j in best)})")
         # per draw: does any plan of max_poses views meet that draw alone?
         alone = []
         for d in range(args.draws):
-            f = (exhaustive_blocks(sparse.csr_matrix(blocks[d]), areas, groups, 1, args.max_poses, search=search)
+            f = (exhaustive_blocks(A_all[:, d * n:(d + 1) * n], areas, groups, 1, args.max_poses, search=search)
                  if every[d] else None)
-            alone.append(bool(f is not None and draws_met([blocks[d]], areas, groups, f[0])[0]))
+            alone.append(bool(f is not None and draws_met(f[0])[d]))
         row["any_plan_per_draw"] = alone
         say(f"short list of {size_pool}: draws some {args.max_poses}-pose plan meets on its own: "
             f"{sum(alone)} of {args.draws} (not: {[d for d in range(args.draws) if not alone[d]]})")
         out["bound"][str(size_pool)] = row
     for p, idx in plans.items():
-        ok = draws_met(blocks, areas, groups, idx)
-        out["plans"][p] = {"pool": idx, "met": ok, "draws_met": int(sum(ok))}
-        say(f"{p}: meets {sum(ok)} of {args.draws} draws on these scans (not: {[d for d, m in enumerate(ok) if not m]})")
+        ok = draws_met(idx)
+        out["plans"][p] = {"pool": idx, "met": ok.tolist(), "draws_met": int(ok.sum())}
+        say(f"{p}: meets {ok.sum()} of {args.draws} draws on these scans (not: {np.flatnonzero(~ok).tolist()})")
+    if args.plan_out:
+        # the whole list's best plan of --max-poses views as a plan.json (every exposure of each
+        # view), for benchmarks/first_time_right.py to execute; not a planner's plan
+        at = {v: [i for i, c in enumerate(cands) if c.view == v] for v in views}
+        poses = [PlannedPose(cands[i].T_part_scanner, cands[i].exposure_us,
+                             np.degrees(joints[views[j]]).tolist() if views[j] in joints else None, i, cands[i].kind)
+                 for j in best for i in sorted(at[views[j]], key=lambda i: cands[i].exposure_us)]
+        Plan(poses, [], "learned", {"status": "hindsight", "note": f"the best {args.max_poses}-pose plan of the "
+                                    f"{len(views)}-view short list over {args.draws} executions' setups "
+                                    "(benchmarks/hindsight.py): not a planner's plan"}, {"seed": 0}).save(args.plan_out)
+        say(f"wrote {args.plan_out}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     say(f"wrote {args.out}")
-
-
-def draws_met(blocks, areas, groups, chosen) -> list[bool]:
-    """Per draw, whether the union of ``chosen`` pool views meets every face's requirement."""
-    from vpp.planning.setcover import group_coverage
-
-    req = np.array([r for _, r in groups])
-    return [bool((group_coverage(sparse.csr_matrix(M), areas, groups, list(chosen)) >= req - 1e-9).all())
-            for M in blocks]
 
 
 if __name__ == "__main__":
