@@ -887,7 +887,6 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
     labels = None if exclusive is None else np.asarray(exclusive, np.int64)
     tie = np.zeros(n_c) if cost is None else np.asarray(cost, float) / (float(np.max(cost)) + 1.0) * 1e-6
     rows = model.B[pool, :].tocsr()                            # (n_pool, n_e): the pool's rows only
-    at = {int(j): i for i, j in enumerate(pool)}
     B = rows.astype(float)
     Wt = model.W.T.tocsr()                                     # (n_e, n_g)
     req = np.where(model.active, model.required, 0.0)
@@ -934,7 +933,7 @@ def most_blocks(A, areas, groups, blocks: int, max_size: int, cost=None, search=
             elif found[0] != list(best[0][0]):
                 key = tuple(found[0])
                 if key not in dict(states):
-                    c2 = np.asarray(rows[[at[j] for j in key]].sum(axis=0)).ravel().astype(np.int64)
+                    c2 = _row_counts(model.B, key)
                     states = [(key, c2)] + states[:beam - 1]
                 out.append((list(key), int(found[1]), True))
             else:
