@@ -152,3 +152,33 @@ def test_plan_command_and_library_share_their_defaults():
     assert args.time_limit == lib["time_limit_s"].default
     assert args.seed == lib["seed"].default and args.redundancy == lib["redundancy"].default
     assert args.coverage == lib["coverage"].default
+
+
+@pytest.mark.parametrize("where", ["file", "under_file"])
+def test_out_where_a_file_is_is_refused_before_any_work(tmp_path, where):
+    (tmp_path / "afile").write_text("mine")
+    out = tmp_path / "afile" if where == "file" else tmp_path / "afile" / "sub"
+    r = _run(["visible", str(POCKET / "part.step"), "--config", str(POCKET / "config.json"),
+              "--out", str(out), "--edge-length", "4"])
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--out" in lines[0] and "afile" in lines[0], r.stderr
+    assert "meshing" not in r.stderr                       # refused before the part was even read
+    assert (tmp_path / "afile").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_staged_output_replaces_an_earlier_runs_setups_and_keeps_the_rest(tmp_path):
+    from vpp.outdir import staged_output
+
+    out = tmp_path / "plan"
+    for name in ("setup-1", "setup-2"):
+        (out / name).mkdir(parents=True)
+        (out / name / "plan.json").write_text("old")
+    (out / "notes.txt").write_text("the user's")
+    with staged_output(out, replaces=("setup-*",)) as stage:
+        (stage / "plan.json").write_text("new")
+        (stage / "setup-1").mkdir()
+        (stage / "setup-1" / "plan.json").write_text("new 1")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "plan.json", "setup-1"]
+    assert (out / "setup-1" / "plan.json").read_text() == "new 1" and (out / "notes.txt").read_text() == "the user's"
+    assert [p.name for p in tmp_path.iterdir()] == ["plan"]   # no staging folder left

@@ -201,6 +201,15 @@ def test_library_call(box, tmp_path):
     p = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3)
     again = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3)
     assert p.ok and p.to_dict()["poses"] == again.to_dict()["poses"]  # same inputs, same plan
+    # as `vpp plan`: the UR5e cell by default (joint angles, the part's place), the roi's hash
+    d = p.to_dict()
+    assert all(len(q["joints_deg"]) == 6 for q in d["poses"]) and "part_in_base" in d["solver"]
+    assert d["inputs"]["roi"].startswith("sha256:")
+    # no robot when asked (None or False), and the roi.json content as a dict
+    free = vpp.plan(box, json.loads(roi.read_text()), coverage="fov", candidate_options=OPTS, seed=3, robot=False)
+    assert free.ok and all("joints_deg" not in q for q in free.to_dict()["poses"])
+    with pytest.raises(TypeError, match="robot"):
+        vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, robot="ur5e")
 
 
 def test_robot_visits_group_consecutive_scans_of_one_pose():

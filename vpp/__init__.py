@@ -17,35 +17,62 @@ def plan(part, roi, scanner=None, **options):
 
     ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
     default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a
-    mesh); ``roi``: a :class:`vpp.planning.roi.Roi` or a roi.json path;
-    ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
-    preset). Other options go to :func:`vpp.planning.plan.plan` (``coverage``, ``max_poses``,
-    ``robot``, ``refine``, ``seed``, ...); ``setups=N`` (N ≥ 2) plans up to N setups of the part
-    (:func:`vpp.planning.setups.plan_setups`, ``vpp plan --setups``). Returns a
+    mesh); ``roi``: a :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a
+    dict; ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
+    preset). ``robot``: as ``vpp plan``, by default the UR5e cell with the part at its default
+    place (:class:`vpp.planning.reach.Robot`; the plan's poses then carry joint angles); a
+    :class:`~vpp.planning.reach.Robot` of your own, or None (or False) for no reachability check
+    (``vpp plan --no-robot``). Other options go to :func:`vpp.planning.plan.plan` (``coverage``,
+    ``max_poses``, ``refine``, ``seed``, ...); ``setups=N`` (N ≥ 2) plans up to N setups of the
+    part (:func:`vpp.planning.setups.plan_setups`, ``vpp plan --setups``). The files given as
+    paths are recorded by their hashes in the plan's ``inputs``, as the command does. Returns a
     :class:`vpp.planning.plan.Plan`; its ``save(path)`` writes plan.json (and with several setups
     ``setup_plans`` holds each setup's own plan).
     """
     from pathlib import Path
 
+    from vpp.errors import RoiError
+    from vpp.planning.plan import file_hash
     from vpp.planning.plan import plan as _plan
-    from vpp.planning.roi import load_roi
+    from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
+    from vpp.planning.roi import Roi, load_roi, parse_roi
     from vpp.simulation.part import MAX_TRIANGLES, Part, load_part
     from vpp.simulation.scanner import Scanner
 
+    inputs = {}
     if not isinstance(part, Part):
+        inputs["part"] = file_hash(part)
         part = load_part(part, edge_length=options.pop("edge_length", 1.0),
                          max_triangles=options.pop("max_triangles", MAX_TRIANGLES))
     if isinstance(roi, (str, Path)):
+        inputs["roi"] = file_hash(roi)
         roi = load_roi(roi, part)
+    elif isinstance(roi, dict):
+        roi = parse_roi(roi, part)
+    elif not isinstance(roi, Roi):
+        raise RoiError(f"roi: expected a Roi, a roi.json path or its content as a dict, got {type(roi).__name__}")
     if not isinstance(scanner, Scanner):
+        if scanner is not None:
+            inputs["scanner"] = file_hash(scanner)
         scanner = Scanner.load(scanner)
+    robot = options.pop("robot", "default")
+    if isinstance(robot, str) and robot == "default":
+        robot = Robot(part_in_base=part_placement(DEFAULT_T_BASE_PART[:3, 3], "+z", 0.0))
+    elif robot is False:
+        robot = None
+    elif robot is not None and not isinstance(robot, Robot):
+        raise TypeError(f"robot: expected a vpp.planning.reach.Robot, None or False, got {type(robot).__name__}")
     if options.get("coverage") == "learned" and options.get("predictor") is None:
         from vpp.coverage.predict import load_predictor
 
-        options["predictor"] = load_predictor(options.pop("model", None))
+        model = options.pop("model", None)
+        if model is not None:
+            inputs["model"] = file_hash(model)
+        options["predictor"] = load_predictor(model)
+    options["inputs"] = {**inputs, **(options.get("inputs") or {})}
     setups = int(options.pop("setups", 1))
     if setups > 1:
         from vpp.planning.setups import plan_setups
 
-        return plan_setups(part, roi, scanner, max_setups=setups, **options)
-    return _plan(part, roi, scanner, **options)
+        return plan_setups(part, roi, scanner, robot=robot, max_setups=setups, **options)
+    return _plan(part, roi, scanner, robot=robot, **options)

@@ -248,7 +248,7 @@ def cmd_plan(args) -> int:
                              choose_first=args.part_up == "auto", **options)
     else:
         result = plan(part, roi, scanner, robot=robot, **options)
-    with staged_output(args.out) as out:
+    with staged_output(args.out, replaces=("setup-*",)) as out:
         result.save(out / "plan.json")
         write_report(out, part, scanner, result, roi.mask(part))
         for k, sub in enumerate(result.setup_plans, 1):   # each setup's own plan, for the robot cell
@@ -653,10 +653,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the commands whose ``--out`` is a file (the others write a folder)
+FILE_OUTPUTS = ("roi", "train", "calibrate", "evaluate")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "out", None):
+            from vpp.outdir import check_out
+
+            # refused before any work: a file where the output folder goes, or the other way round
+            check_out(args.out, folder=args.command not in FILE_OUTPUTS)
         return args.func(args)
     except VppError as exc:
         print(f"vpp {args.command}: error: {exc}", file=sys.stderr)

@@ -577,4 +577,5 @@ def format_table(report: dict) -> str:
 
 
 def save_report(report: dict, path: str | Path) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(report, indent=2) + "\n")
