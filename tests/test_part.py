@@ -212,3 +212,35 @@ def test_bad_parts_give_one_clear_error(tmp_path, block_step):
             load_part(tmp_path / name)
         msg = str(err.value)
         assert msg.startswith(str(tmp_path / name)) and words in msg and "\n" not in msg, msg
+
+
+def test_a_coarse_mesh_is_subdivided_when_asked_and_keeps_its_faces(tmp_path):
+    """A 60 × 40 × 25 mm box of 12 triangles: used as given by default (the triangle order that
+    per-triangle outputs line up with); with ``subdivide_to`` every edge at most that long, each
+    face's area and normal unchanged, every new triangle inside its old face, the mesh closed."""
+    from vpp.planning.plan import coarse_note
+
+    m = trimesh.creation.box((60, 40, 25))
+    fid = 1 + np.argmax(np.concatenate([m.face_normals, -m.face_normals], axis=1), axis=1)
+    path = tmp_path / "box.ply"
+    write_mesh_ply(path, m.vertices, m.faces, fid)
+    given = load_part(path)
+    assert given.n_triangles == 12 and coarse_note(given, np.ones(12, bool)) is not None
+    said = []
+    fine = load_part(path, subdivide_to=4.0, progress=said.append)
+    assert fine.edge_lengths.max() <= 4.0 and fine.n_triangles > 12 * 16 and "subdivided" in said[-1]
+    for f in range(1, 7):
+        old, new = given.face_ids == f, fine.face_ids == f
+        assert fine.areas[new].sum() == pytest.approx(given.areas[old].sum(), rel=1e-9)
+        assert np.allclose(fine.normals[new], given.normals[old][0], atol=1e-9)
+        axis = np.argmax(np.abs(given.normals[old][0]))          # the face's plane: x, y or z = const
+        assert np.allclose(fine.barycentres[new][:, axis], given.barycentres[old][0, axis])
+    edges = np.sort(fine.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    assert np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2)       # closed: no T-junctions
+    assert coarse_note(fine, np.ones(fine.n_triangles, bool)) is None
+    with pytest.raises(PartError, match="positive"):
+        load_part(path, subdivide_to=0.0)
+    # the same box exported in metres: refused, with the likely cause
+    write_mesh_ply(tmp_path / "box_m.ply", m.vertices / 1000.0, m.faces, fid)
+    with pytest.raises(PartError, match=r"box_m.ply: the mesh is 0.06 mm across.*metres \(60 mm\)"):
+        load_part(tmp_path / "box_m.ply")

@@ -258,6 +258,8 @@ def test_a_face_short_of_its_requirement_still_gets_what_the_candidates_can_give
     areas = box.areas[roi.mask(box)]
     best = areas[np.asarray(A.sum(axis=0)).ravel() > 0].sum() / areas.sum()
     assert 0.05 < best < 0.5
+    got = p.specs[0]["predicted"]["simulated"]["5"]
+    assert BEST_EFFORT * best - 1e-9 <= got <= best + 1e-9
     assert len(p.poses) >= 1
     assert p.specs[0]["predicted"]["simulated"]["5"] >= BEST_EFFORT * best - 1e-9
 
@@ -390,6 +392,17 @@ def test_the_overview_sees_a_placed_part_as_it_stands_on_the_table():
     d, up = view_frame(T.tolist())
     np.testing.assert_allclose(up, [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(T[:3, :3] @ d, VIEW_DIRECTION, atol=1e-12)
+
+
+def test_a_face_out_of_one_specs_reach_is_planned_for_the_others_it_can_reach():
+    """A face named by a 50 % spec that the candidates cannot give (they give 32 %) and by a
+    30 % spec: planned for the 30 %, not for BEST_EFFORT × 32 % = 28.8 %, which would fail both."""
+    from vpp.planning.plan import BEST_EFFORT, best_effort
+
+    assert best_effort(0.32, [0.5, 0.3]) == pytest.approx(0.3)
+    assert best_effort(0.32, [0.5]) == pytest.approx(BEST_EFFORT * 0.32)
+    assert best_effort(0.32, [0.5, 0.1]) == pytest.approx(BEST_EFFORT * 0.32)   # 0.1 is met on the way
+    assert best_effort(0.32, [0.5, 0.32]) == pytest.approx(0.32)
 
 
 def test_an_unreachable_face_says_whether_the_poses_see_it(box):

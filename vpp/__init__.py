@@ -17,7 +17,7 @@ def plan(part, roi, scanner=None, **options):
 
     ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
     default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a
-    mesh); ``roi``: a :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a
+    mesh, used as given, or subdivided to ``edge_length`` where that is given); ``roi``: a :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a
     dict; ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). ``robot``: as ``vpp plan``, by default the UR5e cell with the part at its default
     place (:class:`vpp.planning.reach.Robot`; the plan's poses then carry joint angles); a
@@ -42,8 +42,9 @@ def plan(part, roi, scanner=None, **options):
     inputs = {}
     if not isinstance(part, Part):
         inputs["part"] = file_hash(part)
-        part = load_part(part, edge_length=options.pop("edge_length", 1.0),
-                         max_triangles=options.pop("max_triangles", MAX_TRIANGLES))
+        edge = options.pop("edge_length", None)     # a mesh is subdivided only when it is given
+        part = load_part(part, edge_length=1.0 if edge is None else edge,
+                         max_triangles=options.pop("max_triangles", MAX_TRIANGLES), subdivide_to=edge)
     if isinstance(roi, (str, Path)):
         inputs["roi"] = file_hash(roi)
         roi = load_roi(roi, part)

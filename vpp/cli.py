@@ -38,7 +38,8 @@ def _add_part_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("part", help="STEP (.step/.stp) or mesh (.ply/.obj/.stl) file")
     p.add_argument("--edge-length", type=float, default=None, metavar="MM",
                    help="STEP meshing: target edge length ε_l in mm (default 0.5, coarser where that "
-                        "would give more than --max-triangles)")
+                        "would give more than --max-triangles); a mesh: its triangles split until no edge "
+                        "is longer (default: the mesh as given)")
     p.add_argument("--max-triangles", type=int, default=None, metavar="N",
                    help="STEP meshing: at most about N triangles, coarsening ε_l as needed (default "
                         "1000000 when --edge-length is not given)")
@@ -57,7 +58,7 @@ def _load_part(args, say):
     from vpp.simulation.part import load_part
 
     return load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
-                     max_triangles=args.max_triangles)
+                     max_triangles=args.max_triangles, subdivide_to=args.edge_length)
 
 
 def _load_scanner(args):
@@ -273,6 +274,8 @@ def cmd_plan(args) -> int:
         if args.setups == 1 and robot is not None and hidden:
             hint = (f"; faces {', '.join(hidden)} are not seen from any reachable pose, and may be from a second "
                     "setup: --setups 2")
+        if result.solver.get("warnings"):
+            hint += "; " + "; ".join(result.solver["warnings"])
         print(f"vpp plan: error: {args.roi}: not every specification can be met (see above){hint}", file=sys.stderr)
         return 2
     return 0

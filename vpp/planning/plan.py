@@ -145,6 +145,23 @@ def file_hash(path: str | Path | None) -> str | None:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def best_effort(best: float, requirements) -> float:
+    """What a face that cannot reach the highest of its ``requirements`` (the specs naming it) is
+    planned for, when every candidate together gives it ``best``: :data:`BEST_EFFORT` of that,
+    or the highest of its other requirements that ``best`` reaches, if more (a face named by a
+    50 % spec out of reach and by a 30 % one within it gets at least the 30 %)."""
+    return max([BEST_EFFORT * float(best)] + [float(r) for r in requirements if r <= best + 1e-9])
+
+
+def face_requirement_list(roi) -> dict[int, list[float]]:
+    """Face id → the required coverages of every spec naming it (faces and datums)."""
+    out: dict[int, list[float]] = {}
+    for s in roi.specs:
+        for f in tuple(s.faces) + tuple(s.datums):
+            out.setdefault(int(f), []).append(float(s.required_coverage))
+    return out
+
+
 def face_requirements(roi) -> dict[int, float]:
     """Face id → the highest required coverage among the specs naming it (faces and datums)."""
     req: dict[int, float] = {}
@@ -221,6 +238,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
+    coarse = coarse_note(part, roi_mask) if coverage != "fov" else None
+    if coarse:
+        say(f"warning: {coarse}")
     sample = (sampled_mask(part.face_ids, roi_mask, seed, SETUP_PER_FACE if setups else PER_FACE) if graded
               else None)
     cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
@@ -262,7 +282,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         best_A = group_coverage(A, areas_A, groups_A, range(A.shape[0]))
         short_A = [best_A[i] + 1e-9 < r for i, (_, r) in enumerate(groups_A)]
         unmet_groups = {i % len(groups) for i, s_ in enumerate(short_A) if s_}
-        groups_plan = [(idx, BEST_EFFORT * best_A[i] if short_A[i] else r) for i, (idx, r) in enumerate(groups_A)]
+        # (and for at least the highest requirement of its other specs that it can reach: a face
+        # named by a 50 % spec out of reach and by a 30 % one within it gets the 30 %)
+        req_list = face_requirement_list(roi)
+        groups_plan = [(idx, best_effort(best_A[i], req_list[group_faces[i % len(groups)]]) if short_A[i] else r)
+                       for i, (idx, r) in enumerate(groups_A)]
         best = best_A.reshape(-1, len(groups)).min(axis=0)
         A_opt, areas_opt, groups_opt = A, areas_A, groups_plan
         if setups and robust_margin > 0:
@@ -275,7 +299,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             A_opt, areas_opt, groups_opt, rows, robust_info = _robust_instance(
                 part, scanner, cands, roi_mask, A, areas_A, groups_plan, cost, robust, shortlist, seed, scale, say,
                 cache_dir, robust_margin, workers,
-                plain=(areas, [(idx, BEST_EFFORT * best[g] if g in unmet_groups else r)
+                plain=(areas, [(idx, best_effort(best[g], req_list[group_faces[g]]) if g in unmet_groups else r)
                                for g, (idx, r) in enumerate(groups)]))
         if robust or setups or expected or (exposures_per_pose > 1 and coverage != "fov"):
             # the instance on its distinct columns (exact, setcover.compress): the blocks of the
@@ -453,12 +477,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             say("fewer poses: " + ", ".join(
                 f"{t['poses']} meet {t['holdout']:.0%}" for t in solver["learned_setups"]["tradeoff"]))
     unmet_faces = {group_faces[g] for g in unmet_groups}
-    # what the poses the robot cannot reach would have seen of those faces: the likely cause
-    beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, achievable) if unmet_faces else {}
-    # and what the reachable ones see of them: a face the coverage model does not acquire though
-    # the poses see it is a limit of physics (or of the model), which no other placement lifts
+    # what the reachable poses see of those faces: a face the coverage model does not acquire
+    # though the poses see it is a limit of physics (or of the model), which no other placement lifts
     seen_best = (achievable if coverage == "fov" or not unmet_faces
                  else _visible_share(part, scanner, cands, unmet_faces))
+    # and what the poses the robot cannot reach would see of them, where that is more than the
+    # reachable ones see: then the placement is the likely cause
+    beyond = _seen_out_of_reach(part, scanner, out_of_reach, unmet_faces, seen_best) if unmet_faces else {}
     specs = []
     for s in roi.specs:
         faces = tuple(s.faces) + tuple(s.datums)
@@ -479,14 +504,23 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             if coverage != "fov":
                 why += ("; those poses see " + ", ".join(f"{f}: {seen_best[f]:.0%}" for f in bad)
                         + " of them (theoretical visibility)")
+                seen = [f for f in bad if seen_best[f] + 1e-9 >= s.required_coverage]
+                if seen and not coarse:       # (on a coarse mesh, the mesh is the likelier cause: below)
+                    why += (f"; they see enough of faces {seen}: what the {coverage} model predicts the scanner "
+                            "acquires of them from those poses is short (how the surface reflects at those angles "
+                            "and exposures), which another placement would not change")
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
                     f"{f} (up to {beyond[f]:.0%} visible)" for f in far) + ": place the part elsewhere in "
                     "the robot's base frame (--part-in-base X Y Z), or turn it (--part-yaw DEG, --part-up AXIS)")
+            if coarse:
+                why += f"; {coarse}"
         else:
             status = "unmet"
             why = f"faces {short} below {s.required_coverage:.0%} with at most {max_poses} poses"
+            if coarse:
+                why += f"; {coarse}"
         spec = {"name": s.name, "faces": list(faces), "required_coverage": s.required_coverage,
                 "predicted": pred, "status": status}
         if why:
@@ -497,6 +531,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             q.T_part_scanner = turn.T @ np.asarray(q.T_part_scanner, float)
     if placement is not None:
         solver["part_in_base"] = placement.tolist()
+    if coarse:
+        solver["warnings"] = [coarse]
     if unmet_faces:
         solver["unreachable_faces"] = {str(f): {"required": float(req[f]), "achievable": float(achievable[f]),
                                                 "visible": float(seen_best[f])} for f in sorted(unmet_faces)}
@@ -550,6 +586,29 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
     return cands, joints, out_of_reach
 
 
+#: a ROI whose triangles are longer than this (area-weighted median of their longest edge, mm) is
+#: too coarse for coverage counted per triangle (the shipped model learnt on 1 mm meshes)
+COARSE_EDGE_MM = 4.0
+
+
+def coarse_note(part: Part, roi_mask: np.ndarray) -> str | None:
+    """A warning when the ROI's triangles are too coarse for coverage counted per triangle (the
+    simulation's and the learned model's), or None: half the ROI's area in triangles whose
+    longest edge is over :data:`COARSE_EDGE_MM`."""
+    idx = np.flatnonzero(roi_mask)
+    if not len(idx):
+        return None
+    longest, w = part.edge_lengths[idx].max(axis=1), part.areas[idx]
+    order = np.argsort(longest)
+    median = float(longest[order][np.searchsorted(np.cumsum(w[order]), 0.5 * w.sum())])
+    if median <= COARSE_EDGE_MM:
+        return None
+    how = ("give --edge-length 1 (vpp.plan: edge_length=1) to subdivide the mesh"
+           if Path(part.source).suffix.lower() in (".ply", ".obj", ".stl") else "mesh the part finer (--edge-length 1)")
+    return (f"{part.source}: the ROI's triangles are coarse for coverage counted per triangle (half its area "
+            f"in triangles with edges over {median:.1f} mm; the learned model learnt on 1 mm meshes): {how}")
+
+
 def _visible_share(part, scanner, cands, faces, max_views: int | None = None) -> dict[int, float]:
     """Face → the share of its area theoretically visible from the union of the views of
     ``cands`` (the first ``max_views`` of them)."""
@@ -562,15 +621,15 @@ def _visible_share(part, scanner, cands, faces, max_views: int | None = None) ->
     return face_coverage(part, seen, faces)
 
 
-def _seen_out_of_reach(part, scanner, out_of_reach, faces, achievable, max_views: int = 400) -> dict[int, float]:
+def _seen_out_of_reach(part, scanner, out_of_reach, faces, seen, max_views: int = 400) -> dict[int, float]:
     """Face → the share of its area theoretically visible from the union of the candidate views
-    that the robot cannot reach, for those of ``faces`` where that is more than ``achievable``
-    (what the reachable candidates give them) by at least 5 %: faces that a robot placed
+    that the robot cannot reach, for those of ``faces`` where that is more than ``seen`` (what
+    the reachable candidates see of them) by at least 5 %: faces that a robot placed
     differently would see better."""
     if not out_of_reach:
         return {}
     share = _visible_share(part, scanner, out_of_reach, faces, max_views)
-    return {f: v for f, v in share.items() if v >= achievable.get(f, 0.0) + 0.05}
+    return {f: v for f, v in share.items() if v >= seen.get(f, 0.0) + 0.05}
 
 
 def _holdout(part, scanner, cands, roi_mask, rows, chosen, groups, k, m, seed, scale, cache_dir, redundancy, say,

@@ -32,6 +32,7 @@ use, cached and read-only.
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 from dataclasses import dataclass, field, fields
@@ -55,6 +56,9 @@ MAX_TRIANGLES = 1_000_000
 #: 2 mm and 1 014 914 at 1.37 mm on 0.81 m² of surface, 0.42 ε_l² each)
 _TRIANGLE_AREA = 3 ** 0.5 / 4
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
+#: a mesh smaller than this across (mm) is refused: likely exported in metres (a mesh carries no
+#: unit), and far below what a structured-light scanner resolves either way
+MIN_MESH_SIZE_MM = 1.0
 STEP_SUFFIXES = (".step", ".stp")
 
 # gmsh's frontal mesher makes edges up to ~25 % longer than the size asked for; asking for less
@@ -120,6 +124,12 @@ class Part:
     def _cross(self) -> np.ndarray:
         c = self.corners
         return np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+
+    @cached_property
+    def edge_lengths(self) -> np.ndarray:
+        """(T, 3) the lengths of each triangle's edges, mm."""
+        c = self.corners
+        return readonly(np.linalg.norm(c[:, [1, 2, 0]] - c, axis=2))
 
     @cached_property
     def areas(self) -> np.ndarray:
@@ -192,8 +202,14 @@ class Part:
 
 def load_part(path: str | Path, edge_length: float | None = EDGE_LENGTH_MM, chord_error: float = CHORD_ERROR,
               sharp_angle_deg: float = 30.0, progress: Callable[[str], None] | None = None,
-              max_triangles: int | None = None) -> Part:
-    """Read a part from STEP (meshed) or PLY/OBJ/STL (used as given).
+              max_triangles: int | None = None, subdivide_to: float | None = None) -> Part:
+    """Read a part from STEP (meshed) or PLY/OBJ/STL (used as given, unless ``subdivide_to``).
+
+    ``subdivide_to``: a mesh's triangles are split until no edge is longer than this (mm;
+    :func:`subdivide`), for a mesh exported coarser than coverage can be counted on (the
+    simulation and the learned model count it per triangle, and the shipped model was trained on
+    parts meshed at 1 mm); None: the mesh is used as given, triangle order kept. STEP parts
+    ignore it (``edge_length`` meshes them).
 
     ``edge_length=None`` meshes a STEP part at ε_l = 0.5 mm, or coarser where that would give more
     than ``max_triangles`` (default :data:`MAX_TRIANGLES`): ε_l = sqrt(area / (max · √3/4)) from
@@ -221,9 +237,41 @@ def load_part(path: str | Path, edge_length: float | None = EDGE_LENGTH_MM, chor
             raise PartError(f"{path}: the triangle budget must be positive (got {max_triangles})")
         return _load_step(path, edge_length, chord_error, progress, max_triangles)
     if suffix in MESH_SUFFIXES:
-        return _load_mesh(path, sharp_angle_deg)
+        part = _load_mesh(path, sharp_angle_deg)
+        if subdivide_to is not None:
+            if not subdivide_to > 0:
+                raise PartError(f"{path}: the edge length to subdivide the mesh to must be positive "
+                                f"(got {subdivide_to} mm)")
+            longest = float(part.edge_lengths.max())
+            part = subdivide(part, subdivide_to)
+            if progress and part.n_triangles:
+                progress(f"mesh subdivided to edges ≤ {subdivide_to:g} mm (longest was {longest:.1f} mm): "
+                         f"{part.n_triangles} triangles")
+        return part
     raise PartError(f"{path}: unknown part format {suffix!r}; expected one of "
                     f"{', '.join(STEP_SUFFIXES + MESH_SUFFIXES)}")
+
+
+def subdivide(part: Part, max_edge: float) -> Part:
+    """``part`` with its triangles split at their edges' midpoints until no edge is longer than
+    ``max_edge`` (mm): the same surface, every new triangle inside one old one and keeping its
+    face id (pymeshlab's midpoint subdivision, which splits an edge for both its triangles, so
+    the mesh stays closed: no T-junctions). A part already that fine comes back unchanged."""
+    if float(part.edge_lengths.max()) <= max_edge:
+        return part
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(part.vertices, np.float64),
+                               face_matrix=np.asarray(part.triangles, np.int32),
+                               f_scalar_array=np.asarray(part.face_ids, np.float64)))
+    # each pass halves the edges still too long
+    passes = int(math.ceil(math.log2(float(part.edge_lengths.max()) / max_edge))) + 2
+    ms.meshing_surface_subdivision_midpoint(iterations=passes, threshold=pymeshlab.PureValue(float(max_edge)))
+    m = ms.current_mesh()
+    face_ids = np.rint(m.face_scalar_array()).astype(np.int64)
+    return Part(np.asarray(m.vertex_matrix(), np.float64), np.asarray(m.face_matrix(), np.int64), face_ids,
+                dict(part.face_names), dict(part.face_colors), part.name, part.source, part.units)
 
 
 def step_units(text: str) -> str:
@@ -481,6 +529,11 @@ def _load_mesh(path: Path, sharp_angle_deg: float) -> Part:
             raise PartError(f"{path}: face_id has {len(face_ids)} values for {len(triangles)} faces")
         if face_ids.min() < 1:
             raise PartError(f"{path}: face_id must be 1-based (found {int(face_ids.min())})")
+    size = float(np.ptp(vertices[np.unique(triangles)], axis=0).max())
+    if size < MIN_MESH_SIZE_MM:
+        # a mesh carries no unit: vpp reads it in mm, and one exported in metres is 1000× too small
+        raise PartError(f"{path}: the mesh is {size:.3g} mm across; a mesh carries no unit and is read in mm, "
+                        f"so this one is likely in metres ({size * 1000:.4g} mm): export it in mm")
     if face_ids is None:
         face_ids = split_at_sharp_edges(vertices, triangles, sharp_angle_deg, topology)
     return Part(vertices, triangles, face_ids, {}, {}, path.stem, str(path), "mm")
