@@ -18,6 +18,19 @@ def test_info_json(capsys):
     info = json.loads(capsys.readouterr().out)
     assert len(info["faces"]) == 29 and info["units"] == "mm"
     assert np.allclose(info["bounding_box_mm"]["size"], [100, 70, 30], atol=1e-6)
+    # each face's point lies on it (a roi.json `at` selector picks that face back) and a planar
+    # face's normal is its triangles' normal
+    from vpp.planning.roi import parse_roi
+    from vpp.simulation.part import load_part
+
+    part = load_part(POCKET / "part.step", edge_length=4)
+    roi = parse_roi({"specs": [{"name": str(f["id"]), "type": "surface", "at": [f["point_mm"]]}
+                               for f in info["faces"]]}, part)
+    assert [s.faces for s in roi.specs] == [(f["id"],) for f in info["faces"]]
+    planar = [f for f in info["faces"] if f["normal"] is not None]
+    assert len(planar) >= 10
+    for f in planar:
+        assert np.allclose(part.normals[part.face_ids == f["id"]], f["normal"], atol=1e-3)
 
 
 def test_visible_writes_its_outputs(tmp_path):

@@ -106,6 +106,8 @@ BAD = [
     ("face id", one({"faces": [999]}), "spec 's': key 'faces[0]': the part has no face 999; its faces are 1–6"),
     ("face name", one({"faces": ["lid"]}), "spec 's': key 'faces[0]': the part has no face named 'lid'"),
     ("datum id", one({"datums": [7]}), "spec 's': key 'datums[0]': the part has no face 7"),
+    ("datum point", one({"datums": [[5, 5, 10]]}), "spec 's': key 'datums[0]': expected a face id, a face name or "
+     "{'at': [x, y, z]} (a datum picked by a point), got a list of 3"),
     ("datum object", one({"datums": [{"at": [5, 5, 10], "id": 3}]}), "spec 's': key 'datums[0].id': unknown"),
     ("unknown key", one({"colour": "red"}), "spec 's': key 'colour': unknown key"),
     ("unknown top key", {"specs": [], "spec": []}, "key 'spec': unknown key"),
@@ -127,6 +129,10 @@ BAD = [
     ("no name", {"specs": [{"type": "flatness", "faces": [6]}]}, "specs[0]: key 'name': missing"),
     ("empty specs", {"specs": []}, "key 'specs': expected a list of one or more specs"),
     ("no specs", {}, "key 'specs': missing"),
+    ("misspelt specs", {"spec": [{"name": "s", "type": "flatness", "faces": [6]}]},
+     "key 'specs': missing (required); the file has 'spec': a misspelling of it?"),
+    ("misspelt name", {"specs": [{"nmae": "s", "type": "flatness", "faces": [6]}]},
+     "specs[0]: key 'name': missing (required); the file has 'nmae'"),
     ("malformed", '{"specs": [', "malformed JSON at line 1"),
 ]
 

@@ -82,9 +82,12 @@ def cmd_info(args) -> int:
     print("bounding box: " + " x ".join(f"{s:.2f}" for s in bb["size"]) + " mm, from "
           + ", ".join(f"{v:.2f}" for v in bb["min"]) + " to " + ", ".join(f"{v:.2f}" for v in bb["max"]))
     print(f"faces: {len(info['faces'])}")
-    print(f"  {'id':>4}  {'area mm²':>12}  {'triangles':>9}  name")
+    print(f"  {'id':>4}  {'area mm²':>12}  {'triangles':>9}  {'a point on it (mm)':>26}  {'normal':>22}  name")
     for f in info["faces"]:
-        print(f"  {f['id']:>4}  {f['area_mm2']:>12.2f}  {f['triangles']:>9}  {f['name'] or ''}")
+        point = "(" + ", ".join(f"{x:.2f}" for x in f["point_mm"]) + ")"
+        normal = "(" + ", ".join(f"{x:.3f}" for x in f["normal"]) + ")" if f["normal"] else "curved"
+        print(f"  {f['id']:>4}  {f['area_mm2']:>12.2f}  {f['triangles']:>9}  {point:>26}  {normal:>22}  "
+              f"{f['name'] or ''}")
     return 0
 
 
@@ -141,6 +144,11 @@ def cmd_simulate(args) -> int:
     vs.check(part, config)
     say(f"simulating {scanner.name} ({scanner.mode}) at scale {args.scale:g}"
         + (f" with {', '.join(t.name for t in terms)}" if terms else " (nominal)"))
+    if config.ambient_lux and not any(t.name == "ambient_light" for t in terms):
+        # the nominal simulation is the dark-room model; the room's light is a physics term
+        print(f"vpp simulate: note: {args.config}: ambient_lux {config.ambient_lux:g} lx is applied by the "
+              "ambient_light term only; this simulation is in a dark room (add it with --terms, "
+              '[{"type": "ambient_light"}])', file=sys.stderr)
     t0 = time.perf_counter()
     scan = vs.scan(part, config)
     seconds = time.perf_counter() - t0
@@ -199,6 +207,8 @@ def cmd_plan(args) -> int:
         predictor = load_predictor(args.model)
     inputs = {"part": file_hash(args.part), "roi": file_hash(args.roi), "scanner": file_hash(args.scanner),
               "model": file_hash(args.model) if args.coverage == "learned" else None}
+    if args.max_poses is not None and args.max_poses < 1:
+        raise ConfigError(f"--max-poses must be ≥ 1, got {args.max_poses}")
     if args.redundancy < 1:
         raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
     if args.robust < 0 or args.shortlist < 1:

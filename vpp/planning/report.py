@@ -26,6 +26,11 @@ MISSED = np.array([0.93, 0.45, 0.20])
 OTHER = np.array([0.75, 0.75, 0.77])
 
 
+
+def _num(x, fmt: str = ".4g") -> str:
+    """A solver figure for people: a few digits (``None``: "—")."""
+    return "—" if x is None else format(float(x), fmt)
+
 def frustum_lines(scanner: Scanner, T_part_scanner: np.ndarray) -> list[np.ndarray]:
     """Polylines (part frame) drawing one pose: near and far rectangles, their edges, the axis."""
     c = scanner.measurement_volume.corners(scale=1.0)
@@ -190,8 +195,8 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ backg
 </style></head><body>
 <h1>Scan plan for {e(part.name)}</h1>
 <p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
-solver {e(str(solver.get('status')))}, objective {solver.get('objective')}, bound {solver.get('bound')},
-gap {solver.get('gap')}, {solver.get('seconds_total', 0):.1f} s in all.
+solver {e(str(solver.get('status')))}, objective {_num(solver.get('objective'))}, bound {_num(solver.get('bound'))},
+gap {_num(solver.get('gap'), '.0%')}, {solver.get('seconds_total', 0):.1f} s in all.
 Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}{setups_line}</p>
 <p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
 <span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered{' (blends: the expected covered share)' if graded else ''}

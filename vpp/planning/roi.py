@@ -197,6 +197,9 @@ def _parse_spec(raw: Any, index: int, source: str, faces: "_Faces", default: flo
                 point = d.array("at", (3,))
                 d.finish()
                 found = [faces.nearest(point, lambda what: fail(f"{where}.at", what))]
+            elif isinstance(item, list):
+                fail(where, f"expected a face id, a face name or {{'at': [x, y, z]}} (a datum picked by a point), "
+                            f"got {_kind(item)}")
             else:
                 found = faces.select(item, lambda what: fail(where, what))
             datums += [f for f in found if f not in datums]

@@ -60,7 +60,12 @@ class Reader:
         self.seen.add(key)
         if key not in self.obj:
             if default is ...:
-                self.fail(key, "missing (required)")
+                import difflib
+
+                # a misspelt key is the likeliest cause: name the key that is there instead
+                near = difflib.get_close_matches(key, [k for k in self.obj if isinstance(k, str)], n=1, cutoff=0.6)
+                self.fail(key, "missing (required)" + (f"; the file has {near[0]!r}: a misspelling of it?"
+                                                       if near else ""))
             return default
         return self.obj[key]
 

@@ -186,8 +186,27 @@ class Part:
                                 "size": (self.bounds[1] - self.bounds[0]).tolist()},
             "faces": [{"id": int(f), "name": self.face_names.get(int(f)),
                        "area_mm2": self.face_areas[int(f)],
-                       "triangles": int(np.count_nonzero(self.face_ids == f))} for f in self.faces],
+                       "triangles": int(np.count_nonzero(self.face_ids == f)),
+                       **self._face_pointers()[int(f)]} for f in self.faces],
         }
+
+    def _face_pointers(self) -> dict[int, dict]:
+        """Face id → ``point_mm``, a point on the face (the barycentre of its triangle nearest
+        its area centroid: usable as a roi.json ``at`` selector), and ``normal``, its area-weighted
+        mean normal (unit; None where the face is curved, its normals over 1° from the mean)."""
+        order = np.argsort(self.face_ids, kind="stable")
+        ids, starts = np.unique(self.face_ids[order], return_index=True)
+        out = {}
+        for f, idx in zip(ids, np.split(order, starts[1:])):
+            w = self.areas[idx]
+            centroid = (self.barycentres[idx] * w[:, None]).sum(0) / max(w.sum(), 1e-300)
+            point = self.barycentres[idx[np.argmin(np.linalg.norm(self.barycentres[idx] - centroid, axis=1))]]
+            n = (self.normals[idx] * w[:, None]).sum(0)
+            n = n / max(np.linalg.norm(n), 1e-300)
+            flat = bool(np.all(self.normals[idx] @ n >= math.cos(math.radians(1.0))))
+            out[int(f)] = {"point_mm": [round(float(x), 3) for x in point],
+                           "normal": [round(float(x), 4) + 0.0 for x in n] if flat else None}
+        return out
 
     def save_ply(self, path: str | Path) -> None:
         """Write ``mesh.ply`` with the per-face ``face_id`` property, in triangle order."""
