@@ -34,6 +34,8 @@ def test_fov_plan_covers_the_top_and_a_side(box):
     d = p.to_dict()
     assert set(d) == {"poses", "specs", "coverage_model", "solver", "inputs"}
     assert set(d["solver"]) >= {"status", "objective", "bound", "gap", "seconds"}
+    side = d["specs"][1]   # DESIGN's keys, with the spec's type and which of its faces are datums
+    assert (side["type"], side["faces"], side["datums"]) == ("perpendicularity", [3, 1], [1])
     for s in d["specs"]:
         assert set(s["predicted"]) == {"learned", "fov", "simulated"} and s["status"] == "ok"
         assert all(v >= s["required_coverage"] for v in s["predicted"]["fov"].values())

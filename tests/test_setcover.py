@@ -72,6 +72,37 @@ def test_ilp_beats_greedy_on_the_classic_trap():
     assert sorted(r.chosen) == [0, 1] and r.greedy_size == 3 and r.status == "optimal"
 
 
+def test_small_plans_are_proved_optimal_by_every_plan_one_smaller(rng, monkeypatch):
+    """Where the plan found has at most 4 candidates, every plan of one fewer is tried
+    (exhaustive_blocks): the plan is then proved optimal, or bettered, without HiGHS, whose LP
+    bound is too weak to prove a 3-pose plan in a minute on some parts (a new user's plate:
+    bound 1, gap 0.67 at the time limit)."""
+    import vpp.planning.setcover as S
+
+    def no_highs(*args, **kwargs):
+        raise AssertionError("HiGHS was called")
+
+    monkeypatch.setattr(S, "milp", no_highs)
+    # the classic trap: greedy takes 3 sets, the 2-set plan is found by trying every pair
+    sets = [range(0, 7), range(7, 14), [0, 1, 2, 3, 7, 8, 9, 10], [4, 5, 11, 12], [6, 13]]
+    A = np.zeros((5, 14), bool)
+    for j, s_ in enumerate(sets):
+        A[j, list(s_)] = True
+    r = solve(A, np.ones(14), [(np.arange(14), 1.0)])
+    assert sorted(r.chosen) == [0, 1] and r.status == "optimal" and r.bound == 2.0
+    tried = 0
+    for trial in range(60):
+        A, areas, groups = random_instance(rng)
+        if len(greedy_cover(A, areas, groups)) > 4:
+            continue
+        tried += 1
+        best = brute_force(A, areas, groups)
+        r = solve(A, areas, groups, time_limit=10)
+        assert r.status in ("optimal", "empty") and len(r.chosen) == len(best), trial
+        assert r.feasible and satisfied(A, areas, groups, r.chosen, r.unmet) and r.gap == 0.0, trial
+    assert tried >= 30
+
+
 def test_union_coverage_is_exact_not_additive():
     # two poses each cover the same 60 % of the face: together still 60 %, so 0.9 needs pose 2
     A = np.array([[1, 1, 1, 0, 0], [1, 1, 1, 0, 0], [0, 0, 1, 1, 1]], bool)

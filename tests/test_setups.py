@@ -73,9 +73,9 @@ def test_a_face_on_the_table_is_planned_in_a_second_setup(box, two_setups):
             assert np.linalg.norm(got[:3, 3] - T_base_scanner[:3, 3]) < 0.01
             assert T_base_scanner[2, 3] > table + 50.0
             seen |= visible(box, Scanner.preset(), ScanConfig(q.T_part_scanner, q.exposure_us))
+        assert st["specs"] == [s["name"] for s in p.specs if s["setup"] == st["setup"]]   # its own specs
+        assert set(st["specs"]) <= set(st["planned_for"])
         for name in st["specs"]:
-            if dict((s["name"], s["setup"]) for s in p.specs)[name] != st["setup"]:
-                continue
             spec = roi.spec(name)
             for f in spec.faces + spec.datums:   # recomputed from the poses, in the part's frame
                 m = box.face_ids == f

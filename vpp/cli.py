@@ -282,8 +282,10 @@ def cmd_plan(args) -> int:
         # from another placement; one they see but the model does not acquire would not be
         hidden = [f for f, v in result.solver.get("unreachable_faces", {}).items() if v["visible"] + 1e-9 < v["required"]]
         if args.setups == 1 and robot is not None and hidden:
-            hint = (f"; faces {', '.join(hidden)} are not seen from any reachable pose, and may be from a second "
-                    "setup: --setups 2")
+            from vpp.planning.plan import faces_text
+
+            hint = (f"; {faces_text(hidden)} {'is' if len(hidden) == 1 else 'are'} not seen from any reachable pose, "
+                    "and may be from a second setup: --setups 2")
         if result.solver.get("warnings"):
             hint += "; " + "; ".join(result.solver["warnings"])
         print(f"vpp plan: error: {args.roi}: not every specification can be met (see above){hint}", file=sys.stderr)

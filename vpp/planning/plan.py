@@ -145,6 +145,12 @@ def file_hash(path: str | Path | None) -> str | None:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def faces_text(faces) -> str:
+    """"face 5" or "faces 3, 4": face ids for a sentence."""
+    faces = [str(f) for f in faces]
+    return ("face " if len(faces) == 1 else "faces ") + ", ".join(faces)
+
+
 def best_effort(best: float, requirements) -> float:
     """What a face that cannot reach the highest of its ``requirements`` (the specs naming it) is
     planned for, when every candidate together gives it ``best``: :data:`BEST_EFFORT` of that,
@@ -498,7 +504,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         elif any(f in unmet_faces for f in short):
             status = "unreachable"
             bad = sorted(f for f in short if f in unmet_faces)
-            why = (f"faces {bad} cannot reach {s.required_coverage:.0%} coverage from any reachable "
+            why = (f"{faces_text(bad)} cannot reach {s.required_coverage:.0%} coverage from any reachable "
                    f"candidate pose under the {coverage} model (at most "
                    + ", ".join(f"{f}: {achievable[f]:.0%}" for f in bad) + ")")
             if coverage != "fov":
@@ -506,7 +512,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                         + " of them (theoretical visibility)")
                 seen = [f for f in bad if seen_best[f] + 1e-9 >= s.required_coverage]
                 if seen and not coarse:       # (on a coarse mesh, the mesh is the likelier cause: below)
-                    why += (f"; they see enough of faces {seen}: what the {coverage} model predicts the scanner "
+                    why += (f"; they see enough of {faces_text(seen)}: what the {coverage} model predicts the scanner "
                             "acquires of them from those poses is short (how the surface reflects at those angles "
                             "and exposures), which another placement would not change")
             far = [f for f in bad if f in beyond]
@@ -518,11 +524,11 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 why += f"; {coarse}"
         else:
             status = "unmet"
-            why = f"faces {short} below {s.required_coverage:.0%} with at most {max_poses} poses"
+            why = f"{faces_text(short)} below {s.required_coverage:.0%} with at most {max_poses} poses"
             if coarse:
                 why += f"; {coarse}"
-        spec = {"name": s.name, "faces": list(faces), "required_coverage": s.required_coverage,
-                "predicted": pred, "status": status}
+        spec = {"name": s.name, "type": s.type, "faces": list(faces), "datums": list(s.datums),
+                "required_coverage": s.required_coverage, "predicted": pred, "status": status}
         if why:
             spec["reason"] = why
         specs.append(spec)

@@ -563,12 +563,26 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             best, best_status, best_ok = chosen, core_status, True
         if best_ok and len(best) <= area_bound:
             return finish(best, "optimal", area_bound)
+    cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
+    cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)), labels)
+    if best_ok and redundancy == 1:
+        # a small plan is proved optimal (or bettered) by trying every plan one candidate smaller
+        # (setcover.exhaustive_blocks), where HiGHS's LP bound is too weak to prove it in time
+        while len(best) >= 2 and _exhaustive_affordable(model, len(cand), len(best) - 1):
+            mask = np.zeros(n_c, bool)
+            mask[cand] = True
+            found = exhaustive_blocks(A, areas, groups, 1, len(best) - 1, search=mask, exclusive=labels,
+                                      model=model, at_least=1)
+            if found is None:                               # none of one candidate fewer: optimal
+                return finish(best, "optimal", float(len(best)))
+            if not _feasible(model, _covered_by(model, found[0])):
+                break                                       # a rounding edge: leave it to the ILP
+            best, best_status = _cheaper_swaps(model, found[0], c_x, labels), "exhaustive"
+    if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         if model.B.shape[1] > CORE_MIN_ELEMENTS and n_c > WHOLE_MAX_CANDIDATES:
             return finish(best, best_status, area_bound)
 
     # the whole model: only plans with fewer poses than the best so far are searched
-    cand = np.flatnonzero(np.asarray(Bt.sum(axis=0)).ravel() > 0)
-    cand = _distinct_rows(model.B[:, used].tocsr(), cand, c_x, max(1, int(redundancy)), labels)
     Bt = Bt[:, cand]
     n_x, n_y = len(cand), len(used)
     link = sp.hstack([-Bt, sp.diags(model.need[used].astype(float), format="csr")], format="csr")  # k_e y − Σx ≤ 0
@@ -621,6 +635,27 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             return finish(x_chosen, "time_limit", bound)
     # nothing better in time (or one that fails the exact check, which would be a numerical slip)
     return finish(best, best_status, bound)
+
+
+#: Plans that :func:`solve` may enumerate to prove its plan optimal (every plan of one candidate
+#: fewer), and the largest (groups × candidates × elements) tensor it may build for that.
+EXHAUSTIVE_MAX_PLANS = 2_000_000
+EXHAUSTIVE_MAX_TENSOR = 40_000_000
+#: the multiply-adds that search may take (about a second or two of numpy on this 2-core machine)
+EXHAUSTIVE_MAX_WORK = 2e9
+
+
+def _exhaustive_affordable(model: _Model, n_pool: int, size: int) -> bool:
+    """Whether every plan of ``size`` (1–3) of ``n_pool`` candidates is cheap enough to try (and
+    the pool has more than ``size``, so that "none of that size" means "none smaller" too)."""
+    if not 1 <= size <= 3 or n_pool <= size or math.comb(n_pool, size) > EXHAUSTIVE_MAX_PLANS:
+        return False
+    act = np.flatnonzero(model.active)
+    W = model.W[act].tocsr()
+    cells = len(act) * max(1, int(np.diff(W.indptr).max(initial=0)))      # groups × elements, padded
+    # the tensor, and the work: each candidate's gains over the rest (size 2), each pair's (size 3)
+    work = cells * n_pool ** size / math.factorial(size)
+    return cells * n_pool <= EXHAUSTIVE_MAX_TENSOR and work <= EXHAUSTIVE_MAX_WORK
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,

@@ -28,10 +28,11 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
 The result is one :class:`vpp.planning.plan.Plan` in DESIGN's plan.json format: the setups' poses
 in scanning order, setup after setup, each ``T_part_scanner`` in the part's own frame and its
 joints for its own setup; ``solver["setups"]`` says which poses and specs belong to which setup
-and where the part lies (``part_in_base``, ``part_up``, ``turn_deg`` about the vertical from
-setup 1's yaw); each spec names its ``setup`` (1-based). ``setup_plans`` holds each setup's own
-plan (what the robot cell runs between two re-fixturings). With ``max_setups`` = 1 the result is
-that one setup's plan itself.
+(``specs``; ``planned_for``: every spec its plan tried, setup 1's all of them) and where the part
+lies (``part_in_base``, ``part_up``, ``turn_deg`` about the vertical from setup 1's yaw); each
+spec names its ``setup`` (1-based). ``setup_plans`` holds each setup's own plan (what the robot
+cell runs between two re-fixturings). With ``max_setups`` = 1 the result is that one setup's plan
+itself.
 """
 
 from __future__ import annotations
@@ -219,7 +220,9 @@ def _combine(roi, plans: list[Plan], where, up_of, spec_setup, seconds: float) -
         setups.append({"setup": k + 1, "part_in_base": np.asarray(T).tolist(), "part_up": up_of[k][0],
                        "turn_deg": up_of[k][1],
                        "poses": list(range(start, start + len(p.poses))), "robot_poses": p.robot_poses,
-                       "specs": [s["name"] for s in p.specs], "solver": p.solver})
+                       # the specs that belong to this setup (judged by its poses), and all it was planned for
+                       "specs": [s.name for s in roi.specs if spec_setup[s.name] == k],
+                       "planned_for": [s["name"] for s in p.specs], "solver": p.solver})
         start += len(p.poses)
     by_name = {}
     for k, p in enumerate(plans):
