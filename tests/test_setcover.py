@@ -101,6 +101,19 @@ def test_small_plans_are_proved_optimal_by_every_plan_one_smaller(rng, monkeypat
         assert r.status in ("optimal", "empty") and len(r.chosen) == len(best), trial
         assert r.feasible and satisfied(A, areas, groups, r.chosen, r.unmet) and r.gap == 0.0, trial
     assert tried >= 30
+    # one set per robot pose (labels): the pairs of one pose are not plans (HiGHS allowed again:
+    # under labels the greedy can stall short, and then the search is its job)
+    monkeypatch.undo()
+    for trial in range(40):
+        A, areas, groups = random_instance(rng)
+        labels = rng.integers(-1, 3, A.shape[0])
+        best = brute_force(A, areas, groups, exclusive=labels)
+        r = solve(A, areas, groups, time_limit=10, exclusive=labels)
+        if best is None:
+            assert not r.feasible, trial
+            continue
+        assert len(r.chosen) == len(best) and r.status in ("optimal", "empty"), trial
+        assert len({int(labels[j]) for j in r.chosen if labels[j] >= 0}) == int(np.sum(labels[r.chosen] >= 0))
 
 
 def test_union_coverage_is_exact_not_additive():
@@ -265,6 +278,8 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
     monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)      # the core's plan is the answer
     monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)   # however few the candidates
     monkeypatch.setattr(S, "CORE_PER_STEP", 2)
+    monkeypatch.setattr(S, "PAIRS_MAX_CELLS", 0)        # no proof by trying every smaller plan:
+    monkeypatch.setattr(S, "EXHAUSTIVE_MAX_PLANS", 0)   # the core path alone (those have their test)
     used_core = 0
     for trial in range(30):
         A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))

@@ -56,6 +56,15 @@ candidates, the whole model is then searched for a plan with fewer poses than th
 is the answer. The bound reported is then the area bound of the
 whole problem (HiGHS's holds for the core only); a plan that meets it is ``optimal``.
 
+**Small plans proved by enumeration.** HiGHS's LP bound of a covering with fractional
+requirements is weak (1 pose where 3 are needed, on a new user's 120 × 80 mm plate), and proving
+a 3-pose plan optimal took it past the 60 s limit. Where the best plan known has at most 4
+candidates, every plan of one candidate fewer is tried instead: pairs all at once from the sparse
+coverage (their union's area per group is the two areas less the overlap, one sparse product
+per group), triples by :func:`exhaustive_blocks`. None meets every requirement: the plan is
+optimal (bound = its size, gap 0); one does: it is the new incumbent, and one fewer is tried.
+The plate: 66 s → 0.7 s for the FOV-only plan, proved optimal (benchmarks/RESULTS.md, session 20).
+
 **Searching below the incumbent.** The whole model's ILP carries the cut Σ x_j ≤ (best plan
 known) − 1: HiGHS stops as soon as it finds a smaller plan or proves there is none, in which case
 the plan known is optimal.
@@ -568,11 +577,17 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if best_ok and redundancy == 1:
         # a small plan is proved optimal (or bettered) by trying every plan one candidate smaller
         # (setcover.exhaustive_blocks), where HiGHS's LP bound is too weak to prove it in time
-        while len(best) >= 2 and _exhaustive_affordable(model, len(cand), len(best) - 1):
-            mask = np.zeros(n_c, bool)
-            mask[cand] = True
-            found = exhaustive_blocks(A, areas, groups, 1, len(best) - 1, search=mask, exclusive=labels,
-                                      model=model, at_least=1)
+        while len(best) >= 2:
+            k = len(best) - 1
+            if k <= 2 and len(cand) > k and _pairs_affordable(model, len(cand)):
+                found = _smallest_pair(model, cand, labels, k)
+            elif _exhaustive_affordable(model, len(cand), k):
+                mask = np.zeros(n_c, bool)
+                mask[cand] = True
+                found = exhaustive_blocks(A, areas, groups, 1, k, search=mask, exclusive=labels,
+                                          model=model, at_least=1)
+            else:
+                break
             if found is None:                               # none of one candidate fewer: optimal
                 return finish(best, "optimal", float(len(best)))
             if not _feasible(model, _covered_by(model, found[0])):
@@ -656,6 +671,49 @@ def _exhaustive_affordable(model: _Model, n_pool: int, size: int) -> bool:
     # the tensor, and the work: each candidate's gains over the rest (size 2), each pair's (size 3)
     work = cells * n_pool ** size / math.factorial(size)
     return cells * n_pool <= EXHAUSTIVE_MAX_TENSOR and work <= EXHAUSTIVE_MAX_WORK
+
+
+#: Candidates² × active groups up to which every pair's coverage is computed at once
+#: (:func:`_smallest_pair`; 8 bytes each).
+PAIRS_MAX_CELLS = 60_000_000
+
+
+def _pairs_affordable(model: _Model, n_pool: int) -> bool:
+    return n_pool * n_pool * max(1, int(model.active.sum())) <= PAIRS_MAX_CELLS
+
+
+def _smallest_pair(model: _Model, pool: np.ndarray, labels: np.ndarray | None, size: int):
+    """A plan of ``size`` (1 or 2) candidates of ``pool`` meeting every active group, as
+    ``([chosen], 1)``, or None when there is none. Every pair at once, group by group, from the
+    sparse coverage: the pair's area of a group is the two candidates' areas less their overlap,
+    one sparse product per group (B_g diag(w_g) B_gᵀ), so that no dense (candidate × element)
+    tensor is built. Redundancy 1 only."""
+    act = np.flatnonzero(model.active)
+    W = model.W[act].tocsr()
+    B = model.B[pool].tocsr().astype(np.float64)                      # (n, n_e)
+    n = len(pool)
+    ok = np.ones((n, n), bool) if size == 2 else np.ones(n, bool)
+    for i in range(len(act)):
+        e = W.indices[W.indptr[i]:W.indptr[i + 1]]
+        w = W.data[W.indptr[i]:W.indptr[i + 1]]
+        Bg = B[:, e]
+        own = np.asarray(Bg @ w).ravel()                                # (n,) each one's area of group i
+        if size == 1:
+            ok &= own >= model.required[act[i]]
+            continue
+        overlap = (Bg.multiply(w[None, :]).tocsr() @ Bg.T).toarray()    # (n, n) the area both cover
+        ok &= own[:, None] + own[None, :] - overlap >= model.required[act[i]]
+        if not ok.any():
+            return None
+    if size == 1:
+        hit = np.flatnonzero(ok)
+        return ([int(pool[hit[0]])], 1) if len(hit) else None
+    if labels is not None:                                            # one set per robot pose
+        lab = labels[pool]
+        ok &= ~((lab[:, None] == lab[None, :]) & (lab[:, None] >= 0))
+    np.fill_diagonal(ok, False)
+    hit = np.argwhere(np.triu(ok, 1))
+    return (sorted(int(pool[j]) for j in hit[0]), 1) if len(hit) else None
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
