@@ -196,6 +196,15 @@ def test_bad_parts_give_one_clear_error(tmp_path, block_step):
     cases["cut.step"] = "truncated"
     (tmp_path / "junk.step").write_text("hello")
     cases["junk.step"] = "not a STEP file"
+    # lines cut out of the middle (OpenCASCADE would read what is left: faces missing), and a
+    # mangled entity
+    lines = text.decode("latin-1").splitlines(keepends=True)
+    at = next(i for i, ln in enumerate(lines) if "ADVANCED_FACE" in ln)
+    (tmp_path / "holed.step").write_text("".join(lines[:at] + lines[at + 1:]), encoding="latin-1")
+    cases["holed.step"] = "which the file does not define"
+    mangled = text.decode("latin-1").replace("CARTESIAN_POINT('',(", "CARTESIAN_POINT(((('',(", 1)
+    (tmp_path / "mangled.step").write_text(mangled, encoding="latin-1")
+    cases["mangled.step"] = "unbalanced '('"
     (tmp_path / "nan.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
                                       "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
                                       "end_header\n0 0 0\n1 0 nan\n0 1 0\n3 0 1 2\n")

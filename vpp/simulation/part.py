@@ -327,6 +327,55 @@ def _check_step_text(path: Path) -> str:
     return text
 
 
+def step_syntax_error(text: str) -> str | None:
+    """The first entity of a STEP file's DATA section that is not ``#N = …(…);`` with its
+    parentheses and quotes balanced, said in words, or None. (OpenCASCADE skips what it cannot
+    parse and reports only that nothing was read.)"""
+    start, end = text.find("DATA;"), text.rfind("ENDSEC;")
+    if start < 0 or end < start:
+        return "it has no DATA section"
+    body = re.sub(r"/\*.*?\*/", " ", text[start + len("DATA;"):end], flags=re.DOTALL)   # comments
+    # statements end at ';' outside quotes ('' is a quote inside a string)
+    stmt, depth, quoted, line = [], 0, False, text[:start].count("\n") + 1
+    first_line = line
+    for ch in body:
+        if ch == "\n":
+            line += 1
+        if ch == "'":
+            quoted = not quoted
+        elif not quoted:
+            if ch == "(":
+                depth += 1
+            elif ch == ")":
+                depth -= 1
+                if depth < 0:
+                    return f"unbalanced ')' at line {line}"
+            elif ch == ";":
+                entity = "".join(stmt).strip()
+                if entity and not re.match(r"#\d+\s*=\s*[A-Za-z_(]", entity):
+                    return f"line {first_line}: {entity[:40]!r} is not an entity (#N = TYPE(...))"
+                if depth:
+                    return f"line {first_line}: unbalanced '(' in {entity[:40]!r}"
+                stmt, first_line = [], line
+                continue
+        if not stmt and ch.isspace():
+            first_line = line
+            continue
+        stmt.append(ch)
+    if quoted:
+        return "a string is not closed"
+    if "".join(stmt).strip():
+        return f"line {first_line}: the last entity has no ';'"
+    # every entity referred to must be defined (a file with lines cut out of it)
+    unquoted = re.sub(r"'(?:[^']|'')*'", "''", body)
+    defined = set(re.findall(r"(?:^|;)\s*#(\d+)\s*=", unquoted))
+    for m in re.finditer(r"(?:^|;)\s*#(\d+)\s*=([^;]*)", unquoted):
+        missing = [r for r in re.findall(r"#(\d+)", m.group(2)) if r not in defined]
+        if missing:
+            return f"entity #{m.group(1)} refers to #{missing[0]}, which the file does not define"
+    return None
+
+
 def mesh_edge_length(area_mm2: float, edge_length: float | None, max_triangles: int | None) -> float:
     """The ε_l a STEP part of this surface area is meshed at: ``edge_length`` (0.5 mm when None),
     made coarser where it would give more than ``max_triangles`` (none: no limit)."""
@@ -339,6 +388,9 @@ def mesh_edge_length(area_mm2: float, edge_length: float | None, max_triangles: 
 def _load_step(path: Path, edge_length: float | None, chord_error: float, progress,
                max_triangles: int | None = None) -> Part:
     text = _check_step_text(path)
+    bad = step_syntax_error(text)
+    if bad:          # OpenCASCADE would read what it can of it: a part with faces missing
+        raise PartError(f"{path}: the STEP file cannot be read: {bad}")
     units = step_units(text)
     say = progress or (lambda msg: None)
     import gmsh
@@ -357,7 +409,7 @@ def _load_step(path: Path, edge_length: float | None, chord_error: float, progre
                 raise PartError(f"{path}: the STEP file cannot be read ({exc})") from None
             surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
             if not surfaces:
-                raise PartError(f"{path}: the STEP file contains no surfaces")
+                raise PartError(f"{path}: the STEP file contains no surfaces (no solid or surface model)")
             names, colors = _face_labels(gmsh, surfaces)
             if max_triangles is not None:
                 asked = EDGE_LENGTH_MM if edge_length is None else edge_length
