@@ -20,7 +20,7 @@ errors it calls about five of 20 draws short that the twin met and one or two me
 failed (benchmarks/RESULTS.md, session 19). ``--plan-out`` writes the best plan as a plan.json,
 so that ``first_time_right.py`` executes it on the twin itself.
 
-The short list is the planner's (:func:`vpp.planning.robust.shortlist_views` on the shipped
+The short list is the planner's (:func:`vpp.planning.robust.planner_shortlist` on the shipped
 model's coverage matrix of every reachable candidate, the greedy plan's views first), so its first
 24 views are those of ``--shortlist 24``; a longer list's bound is reported for its first 24
 views and for all of them. ``--plans``: executed plans whose robot poses join the pool and are scored on the same
@@ -44,9 +44,9 @@ from vpp.parallel import pool_map
 from vpp.planning.matrix import coverage_matrix
 from vpp.planning.plan import Plan, PlannedPose, face_requirements, placed, reachable_candidates, robot_visits
 from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
-from vpp.planning.robust import setups_met, shortlist_views
+from vpp.planning.robust import planner_shortlist, setups_met
 from vpp.planning.roi import load_roi
-from vpp.planning.setcover import exhaustive_blocks, greedy_cover
+from vpp.planning.setcover import exhaustive_blocks
 from vpp.planning.whatif import _scan, _scan_init
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import load_part
@@ -95,8 +95,8 @@ def main() -> None:
     areas = part.areas[roi_idx]
     groups = [(np.flatnonzero(part.face_ids[roi_idx] == f), r) for f, r in sorted(req.items())]
     cands, joints, A = pool(part, mask, scanner, args.workers, say)
-    first = greedy_cover(A, areas, groups, cost=np.array([1e-3 * np.log(c.exposure_us) for c in cands]))
-    views = shortlist_views(A, areas, groups, cands, args.shortlist, first)
+    views = planner_shortlist(A, areas, groups, cands, args.shortlist,
+                              cost=np.array([1e-3 * np.log(c.exposure_us) for c in cands]))
     Ts = [next(c.T_part_scanner for c in cands if c.view == v) for v in views]
     names = [f"view {v}" for v in views]
     plans = {}

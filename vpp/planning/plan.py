@@ -666,12 +666,11 @@ def _robust_instance(part, scanner, cands, roi_mask, A, areas, groups, cost, k, 
     rows of the base matrix beside their K what-if setups' matrices. ``plain``: the (areas,
     groups) of one column per ROI triangle, as the what-if matrices have them, when the base
     matrix's differ (expected coverage's scenario blocks)."""
-    from vpp.planning.robust import scenario_seeds, shortlist_views, stack
-    from vpp.planning.setcover import greedy_cover, group_coverage
+    from vpp.planning.robust import planner_shortlist, scenario_seeds, stack
+    from vpp.planning.setcover import group_coverage
     from vpp.planning.whatif import scenario_matrices
 
-    first = greedy_cover(A, areas, groups, cost=cost)
-    views = set(shortlist_views(A, areas, groups, cands, int(n_views), first))
+    views = set(planner_shortlist(A, areas, groups, cands, n_views, cost))
     rows = np.array([i for i, c in enumerate(cands) if c.view in views], np.int64)
     say(f"robust: {len(views)} short-listed views ({len(rows)} candidate scans) under {k} what-if setups")
     seeds = scenario_seeds(seed, k)

@@ -83,6 +83,15 @@ def shortlist_views(A: sparse.csr_matrix, areas: np.ndarray, groups, candidates:
     return picked
 
 
+def planner_shortlist(A, areas, groups, candidates: list[Candidate], n_views: int, cost=None) -> list[int]:
+    """The views ``vpp plan --robust`` scans under its what-if setups: the base model's greedy
+    plan (``cost`` its tie-break) first, then :func:`shortlist_views`'s round-robin."""
+    from vpp.planning.setcover import greedy_cover
+
+    first = greedy_cover(A, areas, groups, cost=cost)
+    return shortlist_views(A, areas, groups, candidates, int(n_views), first)
+
+
 def stack(A: sparse.csr_matrix, scenarios: list[sparse.csr_matrix], areas: np.ndarray, groups,
           scenario_areas=None, scenario_groups=None):
     """The robust set-cover instance: columns = the base matrix's then each setup's, groups
