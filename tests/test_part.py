@@ -249,6 +249,8 @@ def test_a_coarse_mesh_is_subdivided_when_asked_and_keeps_its_faces(tmp_path):
     assert coarse_note(fine, np.ones(fine.n_triangles, bool)) is None
     with pytest.raises(PartError, match="positive"):
         load_part(path, subdivide_to=0.0)
+    with pytest.raises(PartError, match="over the budget of 1,000"):      # refused before subdividing
+        load_part(path, subdivide_to=4.0, max_triangles=1000)
     # the same box exported in metres: refused, with the likely cause
     write_mesh_ply(tmp_path / "box_m.ply", m.vertices / 1000.0, m.faces, fid)
     with pytest.raises(PartError, match=r"box_m.ply: the mesh is 0.06 mm across.*metres \(60 mm\)"):

@@ -262,6 +262,14 @@ def load_part(path: str | Path, edge_length: float | None = EDGE_LENGTH_MM, chor
                 raise PartError(f"{path}: the edge length to subdivide the mesh to must be positive "
                                 f"(got {subdivide_to} mm)")
             longest = float(part.edge_lengths.max())
+            budget = MAX_TRIANGLES if max_triangles is None else int(max_triangles)
+            # midpoint subdivision leaves edges between half and all of that length: 3–6 times
+            # the equilateral triangles of that edge (a box, an annulus of slivers); 3 is a floor
+            estimate = 3.0 * float(part.areas.sum()) / (_TRIANGLE_AREA * subdivide_to ** 2)
+            if estimate > budget:
+                raise PartError(f"{path}: subdividing the mesh to edges ≤ {subdivide_to:g} mm would give about "
+                                f"{estimate:,.0f} triangles, over the budget of {budget:,} (--max-triangles): give a "
+                                "longer --edge-length")
             part = subdivide(part, subdivide_to)
             if progress and part.n_triangles:
                 progress(f"mesh subdivided to edges ≤ {subdivide_to:g} mm (longest was {longest:.1f} mm): "
