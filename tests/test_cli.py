@@ -195,3 +195,19 @@ def test_staged_output_replaces_an_earlier_runs_setups_and_keeps_the_rest(tmp_pa
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "plan.json", "setup-1"]
     assert (out / "setup-1" / "plan.json").read_text() == "new 1" and (out / "notes.txt").read_text() == "the user's"
     assert [p.name for p in tmp_path.iterdir()] == ["plan"]   # no staging folder left
+
+
+@pytest.mark.parametrize("command", ["visible", "predict"])
+def test_a_pose_looking_away_is_refused_as_simulate_refuses_it(tmp_path, command):
+    cfg = json.loads((POCKET / "config.json").read_text())
+    T = np.array(cfg["T_part_scanner"], float)
+    T[:3, 1:3] *= -1                                   # turned half about its x: +z away from the part
+    cfg["T_part_scanner"] = T.tolist()
+    (tmp_path / "away.json").write_text(json.dumps(cfg))
+    out = tmp_path / "out"
+    r = _run([command, str(POCKET / "part.step"), "--config", str(tmp_path / "away.json"), "--out", str(out),
+              "--edge-length", "4", "-q"])
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "outside the measurement volume" in lines[0] and "away.json" in lines[0], r.stderr
+    assert not out.exists()

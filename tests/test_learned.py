@@ -1,6 +1,7 @@
 """The learned-coverage pipeline end to end on a tiny dataset: dataset → train → evaluate → predict."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,6 +31,20 @@ def test_dataset_files_and_resume(tiny):
     again = build_dataset([EXAMPLES / "stair" / "part.step"], out, small_scanner(), n_poses=4,
                           exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=1)
     assert again == files  # nothing redone
+    # a scan file cut short (a full disk, a copy stopped): refused by name where it is read, and
+    # made again by a resumed run (not kept as finished)
+    import shutil
+
+    broken = out.parent / (out.name + "_broken")
+    shutil.copytree(out, broken)
+    victim = broken / Path(files[0]).relative_to(out)
+    victim.write_bytes(victim.read_bytes()[:1000])
+    with pytest.raises(VppError, match=f"{victim.name}: not a readable scan file"):
+        load_scan(victim)
+    redone = build_dataset([EXAMPLES / "stair" / "part.step"], broken, small_scanner(), n_poses=4,
+                           exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=1)
+    assert len(redone) == len(files)
+    assert np.array_equal(load_scan(victim)["labels"], d["labels"])      # the same scan, made again
     with pytest.raises(VppError, match="other settings"):
         build_dataset([EXAMPLES / "stair" / "part.step"], out, small_scanner(), n_poses=5,
                       exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=1)

@@ -101,6 +101,9 @@ def cmd_visible(args) -> int:
     scanner = _load_scanner(args)
     config = ScanConfig.load(args.config)
     part = _load_part(args, say)
+    from vpp.simulation.virtual import VirtualScanner
+
+    VirtualScanner(scanner).check(part, config)      # the part in the measurement volume, as simulate asks
     say("tracing visibility")
     t0 = time.perf_counter()
     mask = hpr_visible(part, scanner, config) if args.hpr else visible(part, scanner, config)
@@ -347,10 +350,14 @@ def _scan_files(folders) -> list[str]:
         p = Path(f)
         if p.is_file():
             files.append(str(p))
+        elif not p.exists():
+            raise VppErrorArg(f"{p}: not found")
         else:
             found = sorted(p.glob("**/scan_*.npz"))
             if not found:
-                raise VppErrorArg(f"{p}: no scan files (scan_*.npz) in this dataset folder")
+                hint = ("; it holds recordings: make a dataset of them first (vpp dataset PART --recordings "
+                        f"{p} --out DATASET)" if any(p.glob("**/points.ply")) else "")
+                raise VppErrorArg(f"{p}: no scan files (scan_*.npz) in this dataset folder{hint}")
             files += [str(x) for x in found if ".partial" not in x.name]
     return files
 
@@ -364,7 +371,6 @@ def cmd_train(args) -> int:
     files = _scan_files(args.datasets)
     val = _scan_files(args.val) if args.val else None
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     hist = train(files, out, val, model_type=args.type, m=args.m, depth=args.depth, voxel_size=args.voxel_size,
                  group=args.group, epochs=args.epochs, lr=args.lr, batch=args.batch, patience=args.patience,
                  seed=args.seed, calibrate=args.calibrate_threshold, centre_points=args.centre_points,
@@ -437,6 +443,9 @@ def cmd_predict(args) -> int:
     config = ScanConfig.load(args.config)
     ck = _load(args.model)
     part = _load_part(args, say)
+    from vpp.simulation.virtual import VirtualScanner
+
+    VirtualScanner(scanner).check(part, config)      # the part in the measurement volume, as simulate asks
     vis, prob, cov = predict(part, scanner, config, ck, args.seed)
     with staged_output(args.out) as out:
         np.save(out / "visible.npy", vis)

@@ -31,6 +31,7 @@ from typing import Callable
 
 import numpy as np
 
+from vpp.errors import ConfigError, RecordingError
 from vpp.simulation.config import ScanConfig, look_at
 from vpp.simulation.part import Part, load_part
 from vpp.simulation.scanner import Scanner
@@ -84,6 +85,10 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
     from vpp.simulation.virtual import VirtualScanner
 
     config = rec.config
+    try:
+        VirtualScanner(scanner).check(part, config)   # its pose must put the part in the measurement volume
+    except ConfigError as exc:
+        raise RecordingError(str(exc)) from None
     feats = features(part, scanner, config, seed=seed)
     tri = feats.triangles
     vis, cov, reg = label_recording(part, scanner, rec, strict=strict)
@@ -120,6 +125,9 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     for i, rec in enumerate(recordings, 1):
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
+        if target.exists() and not _whole(target):
+            say(f"{target}: broken, made again")
+            target.unlink()
         if not target.exists():
             _save_scan(scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)}), target)
         done.append(str(target))
@@ -216,6 +224,9 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
         for k, T in enumerate(acquisition_poses(part, scanner, n_poses)):
             for e, exp in enumerate(exposures_us):
                 target = folder / f"scan_{k:03d}_{e}.npz"
+                if target.exists() and not _whole(target):
+                    say(f"{target}: broken, made again")
+                    target.unlink()
                 if target.exists():
                     continue
                 tasks.append(ScanTask(str(path), name, edge_length, k, e, T, float(exp),
@@ -239,9 +250,34 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
     return sorted(set(done))
 
 
+#: the arrays every scan file has
+SCAN_KEYS = {"triangles", "features", "labels", "meta"}
+
+
 def load_scan(path: str | Path) -> dict:
-    """One scan file as a dict of arrays (``meta`` parsed)."""
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files}
-    out["meta"] = json.loads(str(out["meta"]))
+    """One scan file as a dict of arrays (``meta`` parsed).
+
+    Raises:
+        VppError: the file is not a whole scan file (truncated, corrupt, or not one)."""
+    from vpp.errors import VppError
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+        out["meta"] = json.loads(str(out["meta"]))
+    except Exception as exc:
+        raise VppError(f"{path}: not a readable scan file ({type(exc).__name__}: {exc}); remove it and run "
+                       "vpp dataset again to make it anew") from None
+    if not SCAN_KEYS <= set(out):
+        raise VppError(f"{path}: not a scan file (it lacks {', '.join(sorted(SCAN_KEYS - set(out)))})")
     return out
+
+
+def _whole(path: Path) -> bool:
+    """Whether a finished scan file is whole (its zip directory readable, its arrays there): a
+    resumed run makes a broken one again instead of keeping it."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return SCAN_KEYS <= set(z.files)
+    except Exception:
+        return False

@@ -214,6 +214,7 @@ def save_checkpoint(path, model: SparseUNet, normalizer: Normalizer | None, conf
                     meta: dict | None = None) -> None:
     """``torch.save`` of the state dict with the JSON-able config, normalizer and metadata."""
     config = copy.deepcopy(config if config is not None else model.config)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)     # (made here: a failed training leaves none)
     torch.save({"format": CHECKPOINT_FORMAT, "config": config,
                 "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                 "normalizer": normalizer.to_dict() if normalizer is not None else None,

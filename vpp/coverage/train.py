@@ -437,6 +437,12 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         files = [files[i] for i in order[n_val:]]
     tr = load_samples(files, voxel_size)
     va = load_samples(sorted(map(str, val_files)), voxel_size)
+    if not tr or not va:
+        from vpp.errors import VppError
+
+        raise VppError(f"training needs scans with visible triangles for both training and validation: got "
+                       f"{len(tr)} and {len(va)} (of {len(files)} + {len(val_files)} files; give more scans, "
+                       "or --val DATASET)")
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
     # the normaliser maps the 54 features for groups 1-5 (as every older checkpoint), 55 for group 6
