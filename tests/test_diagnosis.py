@@ -134,6 +134,25 @@ def test_bad_recordings_raise_one_line_naming_the_folder(stair, tmp_path):
     assert len(load_recordings(tmp_path / "set")) == 1
 
 
+def test_recordings_of_a_finer_camera_are_thinned_to_the_simulations_density(stair):
+    """Recordings at twice the simulation's resolution (4× its points) are thinned to a quarter
+    of their points, seeded; recordings at the simulation's resolution are left as they are."""
+    from vpp.diagnosis.diagnose import match_density
+
+    part, scanner, base = stair
+    fine = _recordings(stair, "none", n=2, scale=0.5)
+    thinned, keep = match_density(part, scanner, fine, 0.25, seed=1)
+    assert keep == 0.25
+    for a, b in zip(fine, thinned):
+        assert len(b.points) == round(0.25 * len(a.points)) and b.source == a.source
+        rows = {tuple(p) for p in np.round(a.points, 9)}
+        assert all(tuple(p) in rows for p in np.round(b.points, 9))          # a subset of its points
+    again, _ = match_density(part, scanner, fine, 0.25, seed=1)
+    assert all(np.array_equal(a.points, b.points) for a, b in zip(thinned, again))
+    same = _recordings(stair, "none", n=2, scale=0.25)
+    assert match_density(part, scanner, same, 0.25, seed=1) == (same, 1.0)
+
+
 # -- the diagnosis -----------------------------------------------------------------------------
 
 def test_control_is_none_and_reports(stair, tmp_path):

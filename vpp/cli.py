@@ -664,7 +664,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_part_args(p)
     _add_scanner_arg(p)
     p.add_argument("--recordings", required=True, help="a recording folder, or a folder of recording folders")
-    p.add_argument("--scale", type=float, default=0.25, help="camera resolution of the re-simulations")
+    p.add_argument("--scale", type=float, default=0.25,
+                   help="camera resolution of the re-simulations (recordings of a finer camera are thinned "
+                        "to their point density)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_diagnose)

@@ -138,9 +138,40 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
                                  "measurement volume")
 
 
+def match_density(part: Part, scanner: Scanner, recordings: list[Recording], scale: float, seed: int = 0,
+                  say: Callable[[str], None] = lambda m: None) -> tuple[list[Recording], float]:
+    """The recordings thinned to the point density of the simulations at ``scale``, and the
+    fraction of points kept (1: as they are). A camera of finer resolution than the simulation's
+    (a real scanner at full resolution, ``vpp simulate`` at its default scale 1 against the
+    diagnosis's 0.25) gives each face many times the points, which the comparison would read as
+    physics. The density ratio is measured against the nominal simulation of each recording's
+    configuration and rounded to a power of 4 (one halving of the camera resolution), so that
+    what an effect itself adds or removes (rarely a factor 2) is kept: only a ratio of 2 or more
+    thins, by 4^-k, the same random share of every recording (seeded)."""
+    from vpp.simulation.virtual import VirtualScanner
+
+    vs = VirtualScanner(scanner, seed=seed, scale=scale)
+    n_rec = sum(len(r.points) for r in recordings)
+    n_nom = sum(len(vs.scan(part, r.config).points) for r in recordings)
+    ratio = n_rec / max(n_nom, 1)
+    k = int(np.floor(np.log(max(ratio, 1e-9)) / np.log(4.0) + 0.5)) if ratio >= 2.0 else 0
+    if k < 1:
+        return recordings, 1.0
+    keep = 4.0 ** -k
+    say(f"the recordings have {ratio:.1f}× the points of the simulation at scale {scale:g}: a finer camera; "
+        f"each is thinned to {keep:.3g} of its points (or give --scale {min(1.0, scale * 2 ** k):g})")
+    rng = np.random.default_rng([seed, 11])
+    out = []
+    for r in recordings:
+        idx = np.sort(rng.choice(len(r.points), max(1, int(round(keep * len(r.points)))), replace=False))
+        out.append(Recording(r.config, r.points[idx], None if r.intensity is None else r.intensity[idx],
+                             r.images, r.meta, r.source))
+    return out, keep
+
+
 def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir: str | Path | None = None,
              seed: int = 0, scale: float = 0.25, progress: Callable[[str], None] | None = None, *,
-             terms: Sequence[str] | None = None, refine_evals: int = 8) -> Diagnosis:
+             terms: Sequence[str] | None = None, refine_evals: int = 8, thin: bool = True) -> Diagnosis:
     """Diagnose the mismatch between the nominal simulation and ``recordings`` (module docstring).
 
     Args:
@@ -154,6 +185,8 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
         terms: the candidate terms (default: every term of :data:`FIT_SPECS`); ``()`` compares and
             locates only.
         refine_evals: nlopt evaluations per fold in the refinement (0: screening only).
+        thin: recordings of a finer camera than ``scale`` are thinned to its density
+            (:func:`match_density`); False: compared as they are.
 
     Raises:
         RecordingError: a recording without points, without a usable pose, or not on the part.
@@ -162,6 +195,9 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     say = progress or (lambda msg: None)
     recordings = list(recordings)
     check_recordings(part, scanner, recordings)
+    kept = 1.0
+    if thin:
+        recordings, kept = match_density(part, scanner, recordings, scale, seed, say)
     comparator = Comparator(part, scanner)
     configs = [r.config for r in recordings]
 
@@ -251,6 +287,7 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
                "excess": excess},
         reason=reason,
         settings={"seed": seed, "scale": scale, "recordings": [r.source for r in recordings],
+                  "points_kept": kept,   # the recordings thinned to the simulation's density (match_density)
                   "held_out": "leave-one-recording-out" if len(recordings) > 1 else
                   "none (a single recording: fitted and scored on the same one)"},
         seconds=0.0, simulations=0)
