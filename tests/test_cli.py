@@ -83,7 +83,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, what):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []
 
 
-def test_simulate_writes_a_recording(tmp_path):
+def test_simulate_writes_a_recording(tmp_path, capsys):
     from vpp.simulation.recording import Recording
 
     out = tmp_path / "rec"
@@ -95,6 +95,15 @@ def test_simulate_writes_a_recording(tmp_path):
     meta = json.loads((out / "simulation.json").read_text())
     assert meta["points"] == len(rec.points)
     assert (out / "coverage.png").is_file() and (out / "mesh.ply").is_file()
+    assert "saturate" not in capsys.readouterr().err
+    # the same pose at the longest exposure: the aluminium saturates, and the note says so
+    cfg = json.loads((POCKET / "config.json").read_text())
+    cfg["exposure_us"] = 16000.0
+    (tmp_path / "long.json").write_text(json.dumps(cfg))
+    assert main(["simulate", str(POCKET / "part.step"), "--config", str(tmp_path / "long.json"), "--out",
+                 str(tmp_path / "long"), "--edge-length", "3", "--scale", "0.1", "-q"]) == 0
+    assert "saturate at 16000 µs: a shorter exposure" in capsys.readouterr().err     # (9 in 10 pixels; 500 µs: 4)
+    assert len(Recording.load(tmp_path / "long").points) < len(rec.points)
 
 
 @pytest.mark.parametrize("what, words", [

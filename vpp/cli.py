@@ -156,6 +156,14 @@ def cmd_simulate(args) -> int:
     scan = vs.scan(part, config)
     seconds = time.perf_counter() - t0
     say(f"{len(scan.points)} points in {seconds:.1f} s")
+    # where the part is seen but few points come back, say why: saturated fringes (too long an
+    # exposure for a glossy face turned to the projector) or too little modulation (too short)
+    seen = sum(int(np.count_nonzero(r.hits.hit)) for r in scan.cameras.values())
+    if seen:
+        sat = sum(int(np.count_nonzero(r.decoded.saturated & r.hits.hit)) for r in scan.cameras.values()) / seen
+        if sat > 0.5:
+            print(f"vpp simulate: note: {sat:.0%} of the camera pixels that see the part saturate at "
+                  f"{config.exposure_us:g} µs: a shorter exposure (exposure_us) may give more of it", file=sys.stderr)
     from vpp.coverage.label import covered_triangles
     from vpp.coverage.visibility import visible
 

@@ -94,6 +94,11 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
     vis, cov, reg = label_recording(part, scanner, rec, strict=strict)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
     nom_cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)
+    if strict and not cov[vis].any() and nom_cov.sum() >= 100:
+        # points near the part (the overlap check passed) yet on none of its visible triangles
+        raise RecordingError(f"{rec.source}: after registration its points cover none of the part's visible "
+                             f"triangles, where the nominal simulation covers {int(nom_cov.sum())}: a recording "
+                             "of another part, or at another pose?")
     hpr = hpr_visible(part, scanner, config)
     return {
         "triangles": tri.astype(np.int32),
