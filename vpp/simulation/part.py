@@ -336,51 +336,35 @@ def _check_step_text(path: Path) -> str:
 
 
 def step_syntax_error(text: str) -> str | None:
-    """The first entity of a STEP file's DATA section that is not ``#N = …(…);`` with its
-    parentheses and quotes balanced, said in words, or None. (OpenCASCADE skips what it cannot
-    parse and reports only that nothing was read.)"""
+    """What is wrong with a STEP file's DATA section, in words, or None: a statement that is not
+    ``#N = …(…);`` with its parentheses balanced, a string not closed, or an entity referred to
+    and not defined (a file with lines cut out of it). OpenCASCADE skips what it cannot parse and
+    reports only that nothing was read, or reads a part with faces missing. Regular expressions
+    and string counts only (no loop over characters): a 100 MB file in about a second."""
     start, end = text.find("DATA;"), text.rfind("ENDSEC;")
     if start < 0 or end < start:
         return "it has no DATA section"
     body = re.sub(r"/\*.*?\*/", " ", text[start + len("DATA;"):end], flags=re.DOTALL)   # comments
-    # statements end at ';' outside quotes ('' is a quote inside a string)
-    stmt, depth, quoted, line = [], 0, False, text[:start].count("\n") + 1
-    first_line = line
-    for ch in body:
-        if ch == "\n":
-            line += 1
-        if ch == "'":
-            quoted = not quoted
-        elif not quoted:
-            if ch == "(":
-                depth += 1
-            elif ch == ")":
-                depth -= 1
-                if depth < 0:
-                    return f"unbalanced ')' at line {line}"
-            elif ch == ";":
-                entity = "".join(stmt).strip()
-                if entity and not re.match(r"#\d+\s*=\s*[A-Za-z_(]", entity):
-                    return f"line {first_line}: {entity[:40]!r} is not an entity (#N = TYPE(...))"
-                if depth:
-                    return f"line {first_line}: unbalanced '(' in {entity[:40]!r}"
-                stmt, first_line = [], line
-                continue
-        if not stmt and ch.isspace():
-            first_line = line
-            continue
-        stmt.append(ch)
-    if quoted:
+    body = re.sub(r"'(?:[^']|'')*'", "''", body)            # strings emptied ('' is a quote inside one)
+    if "'" in body.replace("''", ""):
         return "a string is not closed"
-    if "".join(stmt).strip():
-        return f"line {first_line}: the last entity has no ';'"
-    # every entity referred to must be defined (a file with lines cut out of it)
-    unquoted = re.sub(r"'(?:[^']|'')*'", "''", body)
-    defined = set(re.findall(r"(?:^|;)\s*#(\d+)\s*=", unquoted))
-    for m in re.finditer(r"(?:^|;)\s*#(\d+)\s*=([^;]*)", unquoted):
-        missing = [r for r in re.findall(r"#(\d+)", m.group(2)) if r not in defined]
+    statements = body.split(";")
+    if statements[-1].strip():
+        return f"the last entity has no ';': {statements[-1].strip()[:40]!r}"
+    defined = set()
+    for st in statements[:-1]:
+        st = st.strip()
+        m = re.match(r"#(\d+)\s*=\s*[A-Za-z_(]", st)
+        if not m:
+            return f"{st[:40]!r} is not an entity (#N = TYPE(...))"
+        if st.count("(") != st.count(")"):
+            return f"entity #{m.group(1)}: unbalanced '(' and ')' in {st[:40]!r}"
+        defined.add(m.group(1))
+    for st in statements[:-1]:
+        head, _, rest = st.partition("=")
+        missing = [r for r in re.findall(r"#(\d+)", rest) if r not in defined]
         if missing:
-            return f"entity #{m.group(1)} refers to #{missing[0]}, which the file does not define"
+            return f"entity {head.strip()} refers to #{missing[0]}, which the file does not define"
     return None
 
 
