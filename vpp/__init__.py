@@ -17,8 +17,9 @@ def plan(part, roi, scanner=None, **options):
 
     ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
     default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a
-    mesh, used as given, or subdivided to ``edge_length`` where that is given); ``roi``: a :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a
-    dict; ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
+    mesh, used as given, or subdivided to ``edge_length`` where that is given); ``roi``: a
+    :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a dict;
+    ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). ``robot``: as ``vpp plan``, by default the UR5e cell with the part at its default
     place (:class:`vpp.planning.reach.Robot`; the plan's poses then carry joint angles); a
     :class:`~vpp.planning.reach.Robot` of your own, or None (or False) for no reachability check

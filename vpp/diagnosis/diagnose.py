@@ -115,6 +115,7 @@ def load_recordings(folder: str | Path) -> list[Recording]:
 
 def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) -> None:
     """Refuse recordings the diagnosis cannot use (RecordingError naming the folder)."""
+    from vpp.simulation.virtual import VirtualScanner
     if not recordings:
         raise RecordingError("no recordings given: the diagnosis needs at least one recording folder")
     for rec in recordings:
@@ -128,14 +129,10 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
                                  f"shape {pts.shape})")
         if not np.isfinite(pts).all():
             raise RecordingError(f"{src}: points.ply has NaN or infinite coordinates")
-        try:
-            rec.config.check_exposure(scanner.sensor.exposure_range_us)
+        try:   # the exposure in the scanner's range, the part in its measurement volume
+            VirtualScanner(scanner).check(part, rec.config)
         except ConfigError as exc:
             raise RecordingError(f"{src}: {exc}") from None
-        inside = scanner.measurement_volume.contains(rec.config.to_scanner(part.barycentres), scale=1.0)
-        if not inside.any():
-            raise RecordingError(f"{src}: the configured pose puts the part outside the scanner's "
-                                 "measurement volume")
 
 
 def match_density(part: Part, scanner: Scanner, recordings: list[Recording], scale: float, seed: int = 0,
