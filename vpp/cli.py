@@ -385,6 +385,9 @@ def cmd_train(args) -> int:
                  nominal_scale=args.nominal_scale, progress=say)
     out.with_suffix(".history.json").write_text(json.dumps(hist, indent=2) + "\n")
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
+    if hist["best_val_fbeta"] < 0.1:
+        print(f"vpp train: note: a validation Fβ of {hist['best_val_fbeta']:.3f} is a model that predicts almost "
+              "nothing covered: train longer (--epochs) or on more scans", file=sys.stderr)
     return 0
 
 
