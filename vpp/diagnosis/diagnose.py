@@ -142,14 +142,16 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
     (a real scanner at full resolution, ``vpp simulate`` at its default scale 1 against the
     diagnosis's 0.25) gives each face many times the points, which the comparison would read as
     physics. The density ratio is measured against the nominal simulation of each recording's
-    configuration and rounded to a power of 4 (one halving of the camera resolution), so that
+    configuration (at half the scale, its count times 4) and rounded to a power of 4 (one halving of the camera resolution), so that
     what an effect itself adds or removes (rarely a factor 2) is kept: only a ratio of 2 or more
     thins, by 4^-k, the same random share of every recording (seeded)."""
     from vpp.simulation.virtual import VirtualScanner
 
-    vs = VirtualScanner(scanner, seed=seed, scale=scale)
+    # the nominal count from scans at half the scale, 4× (points go as the square of the
+    # resolution; a quarter of the cost, and the rounding to a power of 4 absorbs the difference)
+    vs = VirtualScanner(scanner, seed=seed, scale=0.5 * scale)
     n_rec = sum(len(r.points) for r in recordings)
-    n_nom = sum(len(vs.scan(part, r.config).points) for r in recordings)
+    n_nom = 4 * sum(len(vs.scan(part, r.config).points) for r in recordings)
     ratio = n_rec / max(n_nom, 1)
     k = int(np.floor(np.log(max(ratio, 1e-9)) / np.log(4.0) + 0.5)) if ratio >= 2.0 else 0
     if k < 1:
