@@ -130,10 +130,7 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     for i, rec in enumerate(recordings, 1):
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
-        if target.exists() and not _whole(target):
-            say(f"{target}: broken, made again")
-            target.unlink()
-        if not target.exists():
+        if not _finished(target, say):
             _save_scan(scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)}), target)
         done.append(str(target))
         say(f"[{i}/{len(recordings)}] {name} ({(time.perf_counter() - start) / i:.1f} s per recording)")
@@ -229,10 +226,7 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
         for k, T in enumerate(acquisition_poses(part, scanner, n_poses)):
             for e, exp in enumerate(exposures_us):
                 target = folder / f"scan_{k:03d}_{e}.npz"
-                if target.exists() and not _whole(target):
-                    say(f"{target}: broken, made again")
-                    target.unlink()
-                if target.exists():
+                if _finished(target, say):
                     continue
                 tasks.append(ScanTask(str(path), name, edge_length, k, e, T, float(exp),
                                       scan_seed(seed, name, k, e), scale, str(target), scanner.to_dict(), setup))
@@ -278,11 +272,17 @@ def load_scan(path: str | Path) -> dict:
     return out
 
 
-def _whole(path: Path) -> bool:
-    """Whether a finished scan file is whole (its zip directory readable, its arrays there): a
-    resumed run makes a broken one again instead of keeping it."""
+def _finished(path: Path, say) -> bool:
+    """Whether a resumed run finds ``path`` made, and whole (its zip directory readable, its
+    arrays there); a broken one is removed, to be made again instead of kept."""
+    if not path.exists():
+        return False
     try:
         with np.load(path, allow_pickle=False) as z:
-            return SCAN_KEYS <= set(z.files)
+            if SCAN_KEYS <= set(z.files):
+                return True
     except Exception:
-        return False
+        pass
+    say(f"{path}: broken, made again")
+    path.unlink()
+    return False

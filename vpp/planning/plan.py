@@ -170,11 +170,7 @@ def face_requirement_list(roi) -> dict[int, list[float]]:
 
 def face_requirements(roi) -> dict[int, float]:
     """Face id → the highest required coverage among the specs naming it (faces and datums)."""
-    req: dict[int, float] = {}
-    for s in roi.specs:
-        for f in tuple(s.faces) + tuple(s.datums):
-            req[int(f)] = max(req.get(int(f), 0.0), float(s.required_coverage))
-    return req
+    return {f: max(rs) for f, rs in face_requirement_list(roi).items()}
 
 
 def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simulated",
