@@ -238,6 +238,27 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     args[4] = str(tmp_path / "ds2")
     assert main(["dataset"] + args) == 2
     assert "rec_2" in capsys.readouterr().err and not (tmp_path / "ds2").exists()
+    # a recording on the part but none of it where this pose sees (its points on the faces the
+    # scanner cannot see, as from another pose): it overlaps the part, yet covers nothing visible
+    import shutil
+
+    from vpp.coverage.label import covered_triangles
+    from vpp.coverage.visibility import visible
+    shutil.rmtree(recs / "rec_2")
+    cfg = bad.config
+    vis = visible(part, scanner, cfg)
+    sees = cfg.T_part_scanner[:3, 2]                                # the scanner's optical axis in the part
+    hidden = np.flatnonzero(~vis & (part.normals @ sees > 0.3))     # facing away from it
+    on_back = part.barycentres[hidden]
+    from scipy.spatial import cKDTree                               # none near the faces it sees
+    on_back = on_back[cKDTree(part.barycentres[vis]).query(on_back)[0] > 4.0]
+    assert len(on_back) >= 100 and not covered_triangles(part, on_back, mask=vis).any()
+    Recording(cfg, cfg.to_scanner(on_back)).save(recs / "rec_3", images=False)
+    args[4] = str(tmp_path / "ds3")
+    assert main(["dataset"] + args) == 2
+    err = capsys.readouterr().err
+    assert "rec_3" in err and "cover none of the part's visible triangles" in err and "cannot see" in err, err
+    assert not (tmp_path / "ds3").exists()
 
 
 def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):

@@ -94,11 +94,19 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
     vis, cov, reg = label_recording(part, scanner, rec, strict=strict)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
     nom_cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)
-    if strict and not cov[vis].any() and nom_cov.sum() >= 100:
-        # points near the part (the overlap check passed) yet on none of its visible triangles
-        raise RecordingError(f"{rec.source}: after registration its points cover none of the part's visible "
-                             f"triangles, where the nominal simulation covers {int(nom_cov.sum())}: a recording "
-                             "of another part, or at another pose?")
+    if strict and not cov[vis].any():
+        # points near the part (the overlap check passed) yet on none of its visible triangles: where
+        # the nominal simulation covers many, or where the points lie on faces this pose cannot see,
+        # the recording is not of this part at this pose (a glossy part that gave only stray points
+        # near it is a real outcome, coverage 0, and passes)
+        from vpp.simulation.linalg import transform
+        pts = rec.points_in_part() if reg is None else transform(rec.points_in_part(), reg.T)
+        unseen = int(covered_triangles(part, pts, mask=~vis).sum())
+        if nom_cov.sum() >= 100 or unseen >= 20:
+            found = (f"where the nominal simulation covers {int(nom_cov.sum())}" if nom_cov.sum() >= 100 else
+                     f"but lie on {unseen} triangles this pose cannot see")
+            raise RecordingError(f"{rec.source}: after registration its points cover none of the part's visible "
+                                 f"triangles, {found}: a recording of another part, or at another pose?")
     hpr = hpr_visible(part, scanner, config)
     return {
         "triangles": tri.astype(np.int32),
