@@ -58,7 +58,7 @@ def test_metrics_closed_form():
     assert m["accuracy"] == pytest.approx(0.6)
 
 
-def test_train_evaluate_predict(tiny, tmp_path):
+def test_train_evaluate_predict(tiny, tmp_path, capsys):
     from vpp.cli import main
 
     out, files = tiny
@@ -67,6 +67,8 @@ def test_train_evaluate_predict(tiny, tmp_path):
                  "--voxel-size", "1.5", "--lr", "1e-3", "--calibrate-threshold", "-q"]) == 0
     hist = json.loads(model.with_suffix(".history.json").read_text())
     assert len(hist["history"]) == 2 and np.isfinite(hist["history"][-1]["loss"])
+    # a model that predicts almost nothing covered is noted, and only then
+    assert ("note: a validation Fβ" in capsys.readouterr().err) == (hist["best_val_fbeta"] < 0.1)
     report = tmp_path / "r.json"
     assert main(["evaluate", str(out), "--model", str(model), "--out", str(report), "-q"]) == 0
     r = json.loads(report.read_text())
