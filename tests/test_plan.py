@@ -101,7 +101,7 @@ def test_bottom_face_is_reported_unreachable(box):
     roi = parse_roi({"specs": [{"name": "base", "type": "flatness", "faces": ["bottom"]}]}, box)
     p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS)
     assert not p.ok and p.specs[0]["status"] == "unreachable"
-    assert "cannot reach 95%" in p.specs[0]["reason"] and "2: 0%" in p.specs[0]["reason"]
+    assert "cannot reach 95%" in p.specs[0]["reason"] and "face 2 at 0%" in p.specs[0]["reason"]
 
 
 def test_simulated_plan_is_checked_by_the_simulation(box):

@@ -501,8 +501,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             status = "unreachable"
             bad = sorted(f for f in short if f in unmet_faces)
             why = (f"{faces_text(bad)} cannot reach {s.required_coverage:.0%} coverage from any reachable "
-                   f"candidate pose under the {coverage} model (at most "
-                   + ", ".join(f"{f}: {achievable[f]:.0%}" for f in bad) + ")")
+                   f"candidate pose under the {coverage} model (the most those poses give: "
+                   + ", ".join(f"face {f} at {achievable[f]:.0%}" for f in bad) + ")")
             if coverage != "fov":
                 why += ("; those poses see " + ", ".join(f"{f}: {seen_best[f]:.0%}" for f in bad)
                         + " of them (theoretical visibility)")
