@@ -148,3 +148,49 @@ def test_config_refuses_unknown_keys_and_needs_a_pose(tmp_path):
     path.write_text(json.dumps({"exposure_us": 500}))
     with pytest.raises(ConfigError, match="'T_part_scanner': missing"):
         ScanConfig.load(path)
+
+
+def test_volume_and_body_culling_equal_testing_every_triangle_and_vertex():
+    """Visibility tests only the barycentres in a sphere about the measurement volume, and the
+    body-collision check only the vertices in a sphere about the body box (k-d tree queries):
+    on a plate far larger than the volume, seen from tilted poses near and far, both give what
+    moving every barycentre and vertex into the scanner frame gives."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN, body_collides
+    from vpp.simulation.linalg import transform
+
+    scanner = Scanner.preset()
+    part = make_part([grid_plane(900.0, 6.0), box_mesh([-40, -30, 0], [40, 30, 60], subdivisions=3)])
+    rng = np.random.default_rng(7)
+    counts, hits = [], 0
+    for k in range(12):
+        near = k % 2 == 0                   # half of them over the box, some with the body in it
+        cfg = looking_down(rng.uniform(20.0, 120.0) if near else rng.uniform(60.0, 320.0),
+                           *rng.uniform(-60.0, 60.0, 2) if near else rng.uniform(-300.0, 300.0, 2))
+        axis = rng.normal(size=3)
+        angle = np.radians(rng.uniform(0.0, 40.0))
+        K = np.cross(np.eye(3), axis / np.linalg.norm(axis))
+        R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+        T = cfg.T_part_scanner.copy()
+        T[:3, :3] = R @ T[:3, :3]
+        cfg = ScanConfig(T, 500.0)
+        for scale in (None, 0.5):
+            got = visibility(part, scanner, cfg, fov_scale=scale).in_volume
+            ref = scanner.measurement_volume.contains(cfg.to_scanner(part.barycentres), scale=scale)
+            assert np.array_equal(got, ref)
+            counts.append(int(ref.sum()))
+        sub = rng.random(part.n_triangles) < 0.5
+        assert np.array_equal(visibility(part, scanner, cfg, mask=sub).in_volume,
+                              scanner.measurement_volume.contains(cfg.to_scanner(part.barycentres)) & sub)
+        v = transform(part.vertices, np.linalg.inv(T))
+        inside = np.all((v >= BODY_MIN - 5.0) & (v <= BODY_MAX + 5.0), axis=1).any()
+        assert body_collides(part, T, table_z=None) == bool(inside)
+        hits += bool(inside)
+    # the poses exercise both answers: volumes holding many triangles and none, bodies in the part and clear
+    assert max(counts) > 500 and min(counts) == 0 and 0 < hits < 12
+    # a 4 mm cube in a corner of the body box (margin included), and just beyond it
+    cube = make_part([box_mesh([-2, -2, -2], [2, 2, 2])])
+    for at, collides in (((BODY_MAX[0] + 3.0, BODY_MIN[1] - 3.0, BODY_MIN[2] - 3.0), True),
+                         ((BODY_MAX[0] + 8.0, BODY_MIN[1] - 3.0, BODY_MIN[2] - 3.0), False)):
+        T = np.eye(4)
+        T[:3, 3] = -np.asarray(at)              # the cube's centre at ``at`` in the scanner frame
+        assert body_collides(cube, T, table_z=None) == collides

@@ -57,6 +57,16 @@ def device_centres(scanner: Scanner, config: ScanConfig) -> dict[str, np.ndarray
     return {k: config.to_part(c[None])[0] for k, c in centres.items()}
 
 
+def in_sphere(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None) -> np.ndarray:
+    """Sorted indices of the triangles whose barycentre lies in the sphere about the centroid of
+    the (scaled) measurement volume's corners through the farthest of them: every triangle
+    inside the volume (their convex hull), and few others."""
+    corners = scanner.measurement_volume.corners(fov_scale)
+    centre = corners.mean(axis=0)
+    radius = float(np.linalg.norm(corners - centre, axis=1).max())
+    return part.near(config.to_part(centre[None])[0], radius)
+
+
 def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None,
                mask: np.ndarray | None = None) -> Visibility:
     """All parts of the theoretical-visibility test (see module docstring).
@@ -67,12 +77,13 @@ def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: floa
     """
     t = part.n_triangles
     p = part.barycentres
-    if mask is None:
-        in_volume = scanner.measurement_volume.contains(config.to_scanner(p), scale=fov_scale)
-    else:
-        sel = np.flatnonzero(mask)
-        in_volume = np.zeros(t, bool)
-        in_volume[sel] = scanner.measurement_volume.contains(config.to_scanner(p[sel]), scale=fov_scale)
+    # only the barycentres in the sphere around the volume's corners can be inside it (the volume
+    # is their convex hull): a k-d tree query instead of moving all of them into the scanner frame
+    sel = in_sphere(part, scanner, config, fov_scale)
+    if mask is not None:
+        sel = sel[np.asarray(mask, bool)[sel]]
+    in_volume = np.zeros(t, bool)
+    in_volume[sel] = scanner.measurement_volume.contains(config.to_scanner(p[sel]), scale=fov_scale)
     cand = np.flatnonzero(in_volume)
     pc, nc = p[cand], part.normals[cand]
     # Embree takes float32; build the rays in float32 once. A direction that is the whole segment

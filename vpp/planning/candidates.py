@@ -92,8 +92,11 @@ def body_collides(part: Part, T_part_scanner: np.ndarray, table_z: float | None 
                   margin_mm: float = 5.0) -> bool:
     """True when the scanner body box contains a part vertex or reaches below the table."""
     inv = np.linalg.inv(T_part_scanner)
-    v = transform(part.vertices, inv)
     lo, hi = BODY_MIN - margin_mm, BODY_MAX + margin_mm
+    # only the vertices within the sphere about the box can be in it (a k-d tree query)
+    mid = 0.5 * (lo + hi)
+    near = part.near(transform(mid[None], T_part_scanner)[0], float(np.linalg.norm(hi - mid)), tree="vertex")
+    v = transform(part.vertices[near], inv)
     if np.any(np.all((v >= lo) & (v <= hi), axis=1)):
         return True
     if table_z is not None:
