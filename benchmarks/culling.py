@@ -1,10 +1,12 @@
-"""Visibility and collision checks of a part far larger than the scanner's volume: culled by a
-k-d tree against moving every barycentre and vertex into the scanner frame.
+"""Visibility and collision checks of a part far larger than the scanner's volume: culled by grid
+cell against moving every barycentre and vertex into the scanner frame.
 
     python benchmarks/culling.py [--part …/nist_ctc_01_asme1_ap242-e1.stp] [--roi ROI] [--edge-length 2]
 
-The candidates are those of the part's ROI (every face when no ROI is given), as a plan or a
-setup screening makes them; for each candidate pose the body-collision check, and for each view
+The candidates are those of the part's ROI (default: the roi.json that `vpp roi` makes of the
+STEP file's PMI), as a plan or a setup screening makes them; for each candidate pose, and the
+same pose moved 150 mm along its optical axis (into the part, for most), the body-collision
+check, and for each view
 the theoretical visibility of the ROI triangles, each done both ways in the same run: the
 baseline as vpp did it before (every vertex and barycentre moved into the scanner frame), and
 now (only those in a sphere about the body box or the measurement volume, from the part's k-d
@@ -42,19 +44,30 @@ def collides_before(part, T, margin_mm=5.0) -> bool:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--part", default=str(CTC01))
-    ap.add_argument("--roi", default=None, help="roi.json (default: every face)")
+    ap.add_argument("--roi", default=None, help="roi.json (default: from the STEP file's PMI)")
     ap.add_argument("--edge-length", type=float, default=2.0)
     args = ap.parse_args()
     t0 = time.perf_counter()
     part = load_part(args.part, edge_length=args.edge_length)
     t_mesh = time.perf_counter() - t0
     scanner = Scanner.preset()
-    mask = load_roi(args.roi, part).mask(part) if args.roi else np.ones(part.n_triangles, bool)
-    part.tracer, part.barycentre_tree, part.vertex_tree, part.normals       # built once, outside the timers
+    if args.roi:
+        roi = load_roi(args.roi, part)
+    else:
+        from vpp.planning.pmi import extract_pmi
+        from vpp.planning.roi import parse_roi
+
+        roi = parse_roi(extract_pmi(args.part, part).roi, part, args.part)
+    mask = roi.mask(part)
+    part.tracer, part.barycentre_blocks, part.vertex_blocks, part.normals       # built once, outside the timers
     t0 = time.perf_counter()
     cands = generate_candidates(part, scanner, mask, exposures_us=(float(scanner.sensor.exposure_default_us),))
     t_cands = time.perf_counter() - t0
     poses = [c.T_part_scanner for c in {c.view: c for c in cands}.values()]
+    for T in list(poses):                   # the same pose 150 mm nearer: most of these collide
+        pushed = T.copy()
+        pushed[:3, 3] += 150.0 * T[:3, 2]
+        poses.append(pushed)
     configs = [c.config() for c in {c.view: c for c in cands}.values()]
 
     # body collisions of every kept pose (the candidates' generator tests more, dropped ones too)
@@ -67,17 +80,17 @@ def main() -> None:
     assert before == now, "the culled body check disagrees"
 
     # the visibility of every view: before, every masked barycentre into the scanner frame (the
-    # sphere that culls them made to hold the whole part); now, those in the volume's sphere
+    # cull made to keep every triangle); now, those of the cells the volume reaches
     import vpp.coverage.visibility as V
 
-    culled = V.in_sphere
-    V.in_sphere = lambda part, *a, **k: np.arange(part.n_triangles)
+    culled = V.near_volume
+    V.near_volume = lambda part, *a, **k: np.arange(part.n_triangles)
     try:
         t0 = time.perf_counter()
         vis0 = [visibility(part, scanner, c, mask=mask) for c in configs]
         t_vis0 = time.perf_counter() - t0
     finally:
-        V.in_sphere = culled
+        V.near_volume = culled
     t0 = time.perf_counter()
     vis = [visibility(part, scanner, c, mask=mask) for c in configs]
     t_vis1 = time.perf_counter() - t0
@@ -107,10 +120,10 @@ def main() -> None:
            "in_volume_mean": float(np.mean([v.in_volume.sum() for v in vis])),
            "machine": platform.processor() or platform.machine()}
     print(f"{Path(args.part).name}: {part.n_triangles} triangles ({int(mask.sum())} in the ROI), "
-          f"{len(poses)} candidate poses")
+          f"{len(configs)} candidate poses")
     print("| check | before | now | ratio |")
     print("| --- | --- | --- | --- |")
-    print(f"| body collision, {len(poses)} poses | {t_body0:.2f} s | {t_body1:.2f} s | {t_body0 / t_body1:.1f} |")
+    print(f"| body collision, {len(poses)} poses ({sum(now)} colliding) | {t_body0:.2f} s | {t_body1:.2f} s | {t_body0 / t_body1:.1f} |")
     print(f"| visibility of the ROI, {len(configs)} views | {t_vis0:.2f} s | {t_vis1:.2f} s | {t_vis0 / t_vis1:.1f} |")
     print(f"Embree floor: {len(o)} occlusion rays in {t_floor:.2f} s ({len(o) / t_floor / 1e6:.1f} Mrays/s); "
           f"visibility now {t_vis1 / t_floor:.1f}× the floor")

@@ -421,7 +421,7 @@ def test_an_unreachable_face_says_whether_the_poses_see_it(box):
     u = p.solver["unreachable_faces"]
     assert [s["status"] for s in p.specs] == ["unreachable", "unreachable"]
     assert u["1"]["achievable"] < 0.9 <= u["1"]["visible"] and u["2"]["visible"] == 0.0
-    assert "those poses see 1: 100% of them" in p.specs[0]["reason"]
+    assert "those poses see 100% of face 1" in p.specs[0]["reason"]
 
 
 def test_learned_plan_counts_each_face_at_its_expected_coverage(box):

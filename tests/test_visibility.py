@@ -151,10 +151,10 @@ def test_config_refuses_unknown_keys_and_needs_a_pose(tmp_path):
 
 
 def test_volume_and_body_culling_equal_testing_every_triangle_and_vertex():
-    """Visibility tests only the barycentres in a sphere about the measurement volume, and the
-    body-collision check only the vertices in a sphere about the body box (k-d tree queries):
-    on a plate far larger than the volume, seen from tilted poses near and far, both give what
-    moving every barycentre and vertex into the scanner frame gives."""
+    """Visibility tests only the barycentres of the grid cells the measurement volume reaches,
+    and the body-collision check only the vertices of those the body box reaches: on a plate far
+    larger than the volume, seen from tilted poses near and far, both give what moving every
+    barycentre and vertex into the scanner frame gives."""
     from vpp.planning.candidates import BODY_MAX, BODY_MIN, body_collides
     from vpp.simulation.linalg import transform
 
@@ -194,3 +194,31 @@ def test_volume_and_body_culling_equal_testing_every_triangle_and_vertex():
         T = np.eye(4)
         T[:3, 3] = -np.asarray(at)              # the cube's centre at ``at`` in the scanner frame
         assert body_collides(cube, T, table_z=None) == collides
+
+
+def test_volume_planes_and_grid_cells_cull_exactly():
+    """The measurement volume's six planes hold exactly the points ``contains`` holds (random
+    points around it, at two scales); the grid cells of a point cloud not wholly outside a set
+    of planes keep every point inside them, and drop most of the points outside."""
+    from vpp.simulation.geometry import PointBlocks
+    from vpp.simulation.linalg import transform, transform_planes
+
+    vol = Scanner.preset().measurement_volume
+    rng = np.random.default_rng(3)
+    p = rng.uniform([-120, -120, vol.near - 40], [120, 120, vol.far + 40], (200_000, 3))
+    for scale in (None, 0.6):
+        n, d = vol.planes(scale)
+        assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+        planes = np.all(p @ n.T <= d + 1e-9, axis=1)
+        assert np.array_equal(planes, vol.contains(p, scale)) and 1000 < planes.sum() < len(p) - 1000
+    # a surface-like cloud (a wavy sheet) in another frame, the volume's planes moved with it
+    xy = rng.uniform(-400, 400, (300_000, 2))
+    sheet = np.column_stack([xy, 15 * np.sin(xy[:, 0] / 40)])
+    T = looking_down(200.0, x=60.0, y=-30.0).T_part_scanner
+    blocks = PointBlocks(sheet)
+    n, d = transform_planes(*vol.planes(), T)
+    got = blocks.inside(n, d)
+    exact = np.flatnonzero(vol.contains(transform(sheet, np.linalg.inv(T))))
+    assert len(np.unique(got)) == len(got) and set(exact) <= set(got) and len(exact) > 1000
+    assert len(got) < 3 * len(exact)            # the cells are tight enough to be worth it
+    assert len(blocks.inside(n, d - 1e4)) == 0   # planes that hold nothing keep no cell

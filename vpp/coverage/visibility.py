@@ -57,14 +57,14 @@ def device_centres(scanner: Scanner, config: ScanConfig) -> dict[str, np.ndarray
     return {k: config.to_part(c[None])[0] for k, c in centres.items()}
 
 
-def in_sphere(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None) -> np.ndarray:
-    """Sorted indices of the triangles whose barycentre lies in the sphere about the centroid of
-    the (scaled) measurement volume's corners through the farthest of them: every triangle
-    inside the volume (their convex hull), and few others."""
-    corners = scanner.measurement_volume.corners(fov_scale)
-    centre = corners.mean(axis=0)
-    radius = float(np.linalg.norm(corners - centre, axis=1).max())
-    return part.near(config.to_part(centre[None])[0], radius)
+def near_volume(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None) -> np.ndarray:
+    """Indices (unsorted) of the triangles whose barycentre may lie in the (scaled) measurement
+    volume: those of the part's grid cells (:attr:`Part.barycentre_blocks`) not wholly outside
+    one of its six planes. Every triangle inside it is among them, and few others."""
+    from vpp.simulation.linalg import transform_planes
+
+    n, d = transform_planes(*scanner.measurement_volume.planes(fov_scale), config.T_part_scanner)
+    return part.barycentre_blocks.inside(n, d)
 
 
 def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: float | None = None,
@@ -77,9 +77,9 @@ def visibility(part: Part, scanner: Scanner, config: ScanConfig, fov_scale: floa
     """
     t = part.n_triangles
     p = part.barycentres
-    # only the barycentres in the sphere around the volume's corners can be inside it (the volume
-    # is their convex hull): a k-d tree query instead of moving all of them into the scanner frame
-    sel = in_sphere(part, scanner, config, fov_scale)
+    # only the barycentres of the grid cells the volume reaches can be inside it: culled by cell
+    # instead of moving all of them into the scanner frame
+    sel = near_volume(part, scanner, config, fov_scale)
     if mask is not None:
         sel = sel[np.asarray(mask, bool)[sel]]
     in_volume = np.zeros(t, bool)

@@ -27,7 +27,7 @@ import numpy as np
 
 from vpp.errors import ConfigError
 from vpp.simulation.config import ScanConfig, look_at
-from vpp.simulation.linalg import transform
+from vpp.simulation.linalg import transform, transform_planes
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
 
@@ -93,10 +93,9 @@ def body_collides(part: Part, T_part_scanner: np.ndarray, table_z: float | None 
     """True when the scanner body box contains a part vertex or reaches below the table."""
     inv = np.linalg.inv(T_part_scanner)
     lo, hi = BODY_MIN - margin_mm, BODY_MAX + margin_mm
-    # only the vertices within the sphere about the box can be in it (a k-d tree query)
-    mid = 0.5 * (lo + hi)
-    near = part.near(transform(mid[None], T_part_scanner)[0], float(np.linalg.norm(hi - mid)), tree="vertex")
-    v = transform(part.vertices[near], inv)
+    # only the vertices of the grid cells the box reaches can be in it (culled by cell)
+    n, d = transform_planes(np.vstack([np.eye(3), -np.eye(3)]), np.concatenate([hi, -lo]), T_part_scanner)
+    v = transform(part.vertices[part.vertex_blocks.inside(n, d)], inv)
     if np.any(np.all((v >= lo) & (v <= hi), axis=1)):
         return True
     if table_z is not None:

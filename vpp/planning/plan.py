@@ -504,8 +504,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                    f"candidate pose under the {coverage} model (the most those poses give: "
                    + ", ".join(f"face {f} at {achievable[f]:.0%}" for f in bad) + ")")
             if coverage != "fov":
-                why += ("; those poses see " + ", ".join(f"{f}: {seen_best[f]:.0%}" for f in bad)
-                        + " of them (theoretical visibility)")
+                why += ("; those poses see " + ", ".join(f"{seen_best[f]:.0%} of face {f}" for f in bad)
+                        + " (theoretical visibility)")
                 seen = [f for f in bad if seen_best[f] + 1e-9 >= s.required_coverage]
                 if seen and not coarse:       # (on a coarse mesh, the mesh is the likelier cause: below)
                     why += (f"; they see enough of {faces_text(seen)}: what the {coverage} model predicts the scanner "

@@ -91,3 +91,53 @@ class MeshDistance:
     def distance(self, points: np.ndarray, radius: float = 5.0) -> np.ndarray:
         """(N,) distance of each point to the mesh (inf beyond ``radius``)."""
         return self.nearest(points, radius)[0]
+
+
+class PointBlocks:
+    """Points grouped by the cells of a uniform grid, each cell's bounding sphere kept, so that
+    the points inside a convex region (a scanner's measurement volume, its body box) are found
+    without testing all of them: a cell whose sphere lies wholly outside one of the region's
+    planes holds none of them, and the points of the other cells are the candidates (a superset,
+    which the caller tests exactly). The view-frustum culling of rendering, on one level of cells
+    instead of a hierarchy."""
+
+    def __init__(self, points: np.ndarray, cell_mm: float | None = None, per_cell: int = 64):
+        p = np.asarray(points, float).reshape(-1, 3)
+        self.n = len(p)
+        if cell_mm is None:             # about ``per_cell`` points a cell on a surface
+            lo, hi = (p.min(axis=0), p.max(axis=0)) if len(p) else (np.zeros(3), np.ones(3))
+            ext = np.sort(np.maximum(hi - lo, 1e-9))
+            area = ext[2] * ext[1] + ext[2] * ext[0] + ext[1] * ext[0]      # a box's half surface
+            cell_mm = float(np.sqrt(2 * area * per_cell / max(len(p), 1)))
+        self.cell_mm = max(float(cell_mm), 1e-6)
+        if len(p) == 0:
+            self.order = np.zeros(0, np.int64)
+            self.starts = self.counts = np.zeros(0, np.int64)
+            self.centres, self.radii = np.zeros((0, 3)), np.zeros(0)
+            return
+        keys = np.floor((p - p.min(axis=0)) / self.cell_mm).astype(np.int64)
+        dims = keys.max(axis=0) + 1
+        flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]     # one integer a cell
+        self.order = np.argsort(flat, kind="stable")
+        ordered = flat[self.order]
+        self.starts = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+        self.counts = np.diff(np.append(self.starts, len(p)))
+        inverse = np.empty(len(p), np.int64)
+        inverse[self.order] = np.repeat(np.arange(len(self.starts)), self.counts)
+        counts = self.counts
+        self.centres = np.column_stack([np.bincount(inverse, p[:, k], len(counts)) for k in range(3)]) / counts[:, None]
+        d = np.linalg.norm(p - self.centres[inverse], axis=1)
+        self.radii = np.maximum.reduceat(d[self.order], self.starts) * (1 + 1e-9) + 1e-9
+
+    def inside(self, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """Indices (unsorted) of the points of every cell not wholly outside one of the half
+        spaces ``normals[k] · x <= offsets[k]`` (normals (K, 3) of unit length, offsets (K,)):
+        every point inside their intersection, and some near it."""
+        n = np.asarray(normals, float)
+        keep = np.all(self.centres @ n.T - np.asarray(offsets, float)[None] <= self.radii[:, None], axis=1)
+        starts, counts = self.starts[keep], self.counts[keep]
+        total = int(counts.sum())
+        if total == 0:
+            return np.zeros(0, np.int64)
+        first = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        return self.order[np.arange(total) + first]

@@ -19,3 +19,10 @@ def rotate(vectors: np.ndarray, R: np.ndarray) -> np.ndarray:
 def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
     """(N, 3) points mapped by the 4x4 rigid transform T."""
     return rotate(points, T[:3, :3]) + T[:3, 3]
+
+
+def transform_planes(normals: np.ndarray, offsets: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half spaces ``n · p <= d`` (normals (K, 3), offsets (K,)) mapped by the rigid transform
+    T: those that hold ``T p`` exactly where the originals hold ``p``."""
+    n = rotate(normals, T[:3, :3])
+    return n, np.asarray(offsets, float) + n @ T[:3, 3]

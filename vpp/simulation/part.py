@@ -146,27 +146,20 @@ class Part:
         return readonly(out)
 
     @cached_property
-    def barycentre_tree(self):
-        """A k-d tree of the barycentres (:class:`scipy.spatial.cKDTree`): the triangles near a
-        scanner's measurement volume without moving all of them into its frame."""
-        from scipy.spatial import cKDTree
+    def barycentre_blocks(self):
+        """The barycentres by grid cell (:class:`vpp.simulation.geometry.PointBlocks`): the
+        triangles that can be in a scanner's measurement volume, found without moving all of them
+        into its frame."""
+        from vpp.simulation.geometry import PointBlocks
 
-        return cKDTree(self.barycentres)
+        return PointBlocks(self.barycentres)
 
     @cached_property
-    def vertex_tree(self):
-        """A k-d tree of the vertices (:class:`scipy.spatial.cKDTree`)."""
-        from scipy.spatial import cKDTree
+    def vertex_blocks(self):
+        """The vertices by grid cell (:class:`vpp.simulation.geometry.PointBlocks`)."""
+        from vpp.simulation.geometry import PointBlocks
 
-        return cKDTree(self.vertices)
-
-    def near(self, centre: np.ndarray, radius: float, tree: str = "barycentre") -> np.ndarray:
-        """Sorted indices of the triangles whose barycentre (``tree="vertex"``: of the vertices)
-        lies within ``radius`` of ``centre`` (3,), boundary included."""
-        t = self.barycentre_tree if tree == "barycentre" else self.vertex_tree
-        idx = np.asarray(t.query_ball_point(np.asarray(centre, float), float(radius) * (1 + 1e-9) + 1e-9,
-                                            return_sorted=True), dtype=np.int64)
-        return idx
+        return PointBlocks(self.vertices)
 
     @cached_property
     def tracer(self):

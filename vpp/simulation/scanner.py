@@ -249,6 +249,18 @@ class MeasurementVolume:
         return ((z >= self.near) & (z <= self.far)
                 & (np.abs(p[:, 0]) <= half[:, 0]) & (np.abs(p[:, 1]) <= half[:, 1]))
 
+    def planes(self, scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The (scaled) volume as six half spaces ``n · p <= d`` of the scanner frame:
+        (normals (6, 3), unit length; offsets (6,)). :meth:`contains` is their intersection."""
+        s = self.fov_scale if scale is None else scale
+        fn, ff = np.asarray(self.fov_near, float), np.asarray(self.fov_far, float)
+        k = 0.5 * s * (ff - fn) / (self.far - self.near)        # half extent's growth with depth
+        b = 0.5 * s * fn - k * self.near                        # and its value at z = 0
+        n = np.array([[0, 0, -1.0], [0, 0, 1.0], [1, 0, -k[0]], [-1, 0, -k[0]], [0, 1, -k[1]], [0, -1, -k[1]]])
+        d = np.array([-self.near, self.far, b[0], b[0], b[1], b[1]])
+        length = np.linalg.norm(n, axis=1)
+        return n / length[:, None], d / length
+
     def corners(self, scale: float | None = None) -> np.ndarray:
         """(8, 3) corners: the near rectangle (4) then the far one (4), same winding."""
         out = []
