@@ -184,6 +184,12 @@ def test_vpp_plan_cap_views_option(tmp_path, box, capsys):
     assert main(["plan", str(mesh), "--roi", str(roi), "--cap-views", "0", "--out", str(bad), "-q"]) == 2
     err = capsys.readouterr().err
     assert "--cap-views" in err and len(err.strip().splitlines()) == 1 and not bad.exists()
+    # the flags are checked before the part is read: a missing part is not what is reported
+    for flags, words in ((["--scale", "0"], "--scale"), (["--setups", "2", "--no-robot"], "--no-robot"),
+                         (["--workers", "0"], "--workers")):
+        assert main(["plan", str(tmp_path / "absent.step"), "--roi", str(roi), *flags, "--out", str(bad), "-q"]) == 2
+        err = capsys.readouterr().err
+        assert words in err and "absent" not in err and len(err.strip().splitlines()) == 1 and not bad.exists()
 
 
 def test_vpp_plan_bad_roi(tmp_path):
@@ -212,6 +218,19 @@ def test_library_call(box, tmp_path):
     assert free.ok and all("joints_deg" not in q for q in free.to_dict()["poses"])
     with pytest.raises(TypeError, match="robot"):
         vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, robot="ur5e")
+    # the command's --exposures and --cap-views as keywords
+    few = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3, exposures=[2000, 700], cap_views=6)
+    assert few.ok and {q.exposure_us for q in few.poses} <= {700.0, 2000.0}
+    # options checked as the command checks its flags, each named, before any work
+    for bad, error, words in [({"max_poses": 0}, ValueError, "max_poses must be ≥ 1"),
+                              ({"setups": 2, "robot": None}, ValueError, "setups > 1 needs the robot"),
+                              ({"workers": 0}, ValueError, "workers"), ({"redundancy": 0}, ValueError, "redundancy"),
+                              ({"exposures_per_pose": 0}, ValueError, "exposures_per_pose"),
+                              ({"scale": 0.0}, ValueError, "scale"), ({"seed": "a"}, TypeError, "seed"),
+                              ({"terms": "interreflection"}, TypeError, "name of a term"),
+                              ({"terms": [1]}, TypeError, "terms")]:
+        with pytest.raises(error, match=words):
+            vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, **bad)
 
 
 def test_robot_visits_group_consecutive_scans_of_one_pose():

@@ -23,8 +23,12 @@ def plan(part, roi, scanner=None, **options):
     preset). ``robot``: as ``vpp plan``, by default the UR5e cell with the part at its default
     place (:class:`vpp.planning.reach.Robot`; the plan's poses then carry joint angles); a
     :class:`~vpp.planning.reach.Robot` of your own, or None (or False) for no reachability check
-    (``vpp plan --no-robot``). Other options go to :func:`vpp.planning.plan.plan` (``coverage``,
-    ``max_poses``, ``refine``, ``seed``, ...); ``setups=N`` (N ≥ 2) plans up to N setups of the
+    (``vpp plan --no-robot``). ``terms``: a terms.json path, or a list of physics terms (dicts
+    as in terms.json, or terms made by :func:`vpp.simulation.terms.make_term`); ``exposures``
+    (µs) and ``cap_views``: the candidates' exposures and sphere-cap views, as ``vpp plan
+    --exposures`` and ``--cap-views``. Other options go to :func:`vpp.planning.plan.plan`
+    (``coverage``, ``max_poses``, ``refine``, ``seed``, ...), checked as the command checks its
+    flags (``ValueError`` or ``TypeError`` naming the option); ``setups=N`` (N ≥ 2) plans up to N setups of the
     part (:func:`vpp.planning.setups.plan_setups`, ``vpp plan --setups``). The files given as
     paths are recorded by their hashes in the plan's ``inputs``, as the command does. Returns a
     :class:`vpp.planning.plan.Plan`; its ``save(path)`` writes plan.json (and with several setups
@@ -40,7 +44,59 @@ def plan(part, roi, scanner=None, **options):
     from vpp.simulation.part import MAX_TRIANGLES, Part, load_part
     from vpp.simulation.scanner import Scanner
 
+    from numbers import Integral, Real
+
+    # the options first, as the command checks its flags: a wrong one is refused before any work
+    def whole(name, low, value):
+        if isinstance(value, bool) or not isinstance(value, Integral):
+            raise TypeError(f"{name}: expected a whole number, got {value!r}")
+        if value < low:
+            raise ValueError(f"{name} must be ≥ {low}, got {value}")
+
+    for name, low in (("max_poses", 1), ("redundancy", 1), ("exposures_per_pose", 1), ("workers", 1),
+                      ("setups", 1), ("robust", 0), ("shortlist", 1), ("holdout", 0), ("seed", 0)):
+        if options.get(name) is not None:
+            whole(name, low, options[name])
+    scale = options.get("scale")
+    if scale is not None and (isinstance(scale, bool) or not isinstance(scale, Real) or not 0 < scale <= 1):
+        raise ValueError(f"scale must be a number in (0, 1], got {scale!r}")
+    margin = options.get("robust_margin")
+    if margin is not None and (not isinstance(margin, Real) or not 0 <= margin < 1):
+        raise ValueError(f"robust_margin must be in [0, 1), got {margin!r}")
+    # the command's --exposures and --cap-views, as keywords
+    candidate_options = dict(options.pop("candidate_options", None) or {})
+    if options.get("exposures") is not None:
+        candidate_options["exposures_us"] = tuple(sorted({float(e) for e in options.pop("exposures")}))
+    options.pop("exposures", None)
+    if options.get("cap_views") is not None:
+        whole("cap_views", 1, options["cap_views"])
+        candidate_options["n_cap"] = int(options.pop("cap_views"))
+    options.pop("cap_views", None)
+    if candidate_options:
+        options["candidate_options"] = candidate_options
     inputs = {}
+    terms = options.get("terms")
+    if isinstance(terms, (str, Path)):                # a terms.json, as --terms
+        from vpp.simulation.terms import TERMS, _load_builtin, load_terms
+
+        _load_builtin()
+        if not Path(terms).exists() and str(terms) in TERMS:
+            raise TypeError(f"terms: {str(terms)!r} is the name of a term; give [{{'type': {str(terms)!r}}}] "
+                            "or a terms.json path")
+
+        inputs["terms"] = file_hash(terms)
+        options["terms"] = load_terms(terms)
+    elif terms is not None:
+        from vpp.simulation.terms import make_term
+
+        try:
+            options["terms"] = [make_term(t) if isinstance(t, dict) else t for t in terms]
+        except TypeError:
+            raise TypeError(f"terms: expected a terms.json path or a list of physics terms, got {terms!r}") from None
+        bad = [t for t in options["terms"] if not hasattr(t, "scene")]
+        if bad:
+            raise TypeError(f"terms: expected a terms.json path or a list of physics terms (dicts as in "
+                            f"terms.json, or vpp.simulation.terms.make_term's), got {bad[0]!r}")
     if not isinstance(part, Part):
         inputs["part"] = file_hash(part)
         edge = options.pop("edge_length", None)     # a mesh is subdivided only when it is given
@@ -73,6 +129,9 @@ def plan(part, roi, scanner=None, **options):
         options["predictor"] = load_predictor(model)
     options["inputs"] = {**inputs, **(options.get("inputs") or {})}
     setups = int(options.pop("setups", 1))
+    if setups > 1 and robot is None:
+        raise ValueError("setups > 1 needs the robot cell (the part is placed on the table in it): "
+                         "leave robot out, or give a Robot")
     if setups > 1:
         from vpp.planning.setups import plan_setups
 

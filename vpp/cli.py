@@ -201,6 +201,27 @@ def cmd_plan(args) -> int:
     from vpp.planning.roi import load_roi
 
     say = _progress(args.quiet)
+    # the options first: a wrong one is refused before any work
+    if args.max_poses is not None and args.max_poses < 1:
+        raise ConfigError(f"--max-poses must be ≥ 1, got {args.max_poses}")
+    if args.redundancy < 1:
+        raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
+    if args.robust < 0 or args.shortlist < 1:
+        raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
+    if not 0.0 <= args.robust_margin < 1.0 or args.holdout < 0:
+        raise ConfigError(f"--robust-margin must be in [0, 1) and --holdout ≥ 0, got {args.robust_margin} "
+                          f"and {args.holdout}")
+    if args.exposures_per_pose < 1:
+        raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
+    if not 0 < args.scale <= 1:
+        raise ConfigError(f"--scale must be in (0, 1], got {args.scale:g}")
+    if args.setups < 1:
+        raise ConfigError(f"--setups must be ≥ 1, got {args.setups}")
+    if (args.setups > 1 or args.part_up == "auto") and args.no_robot:
+        raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
+                          "it): drop --no-robot")
     scanner = _load_scanner(args)
     part = _load_part(args, say)
     roi = load_roi(args.roi, part)
@@ -218,19 +239,6 @@ def cmd_plan(args) -> int:
         predictor = load_predictor(args.model)
     inputs = {"part": file_hash(args.part), "roi": file_hash(args.roi), "scanner": file_hash(args.scanner),
               "model": file_hash(args.model) if args.coverage == "learned" else None}
-    if args.max_poses is not None and args.max_poses < 1:
-        raise ConfigError(f"--max-poses must be ≥ 1, got {args.max_poses}")
-    if args.redundancy < 1:
-        raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
-    if args.robust < 0 or args.shortlist < 1:
-        raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
-    if not 0.0 <= args.robust_margin < 1.0 or args.holdout < 0:
-        raise ConfigError(f"--robust-margin must be in [0, 1) and --holdout ≥ 0, got {args.robust_margin} "
-                          f"and {args.holdout}")
-    if args.exposures_per_pose < 1:
-        raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
     # the candidates' exposures (generate_candidates checks them against the scanner's range)
     candidate_options = {}
     if args.exposures is not None:
@@ -249,11 +257,6 @@ def cmd_plan(args) -> int:
         from vpp.planning.whatif import default_cache_dir
 
         cache_dir = args.cache or default_cache_dir()
-    if args.setups < 1:
-        raise ConfigError(f"--setups must be ≥ 1, got {args.setups}")
-    if (args.setups > 1 or args.part_up == "auto") and robot is None:
-        raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
-                          "it): drop --no-robot")
     options = dict(coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
                    redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
                    exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
