@@ -247,6 +247,10 @@ def test_a_coarse_mesh_is_subdivided_when_asked_and_keeps_its_faces(tmp_path):
     edges = np.sort(fine.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     assert np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2)       # closed: no T-junctions
     assert coarse_note(fine, np.ones(fine.n_triangles, bool)) is None
+    # the learned model's limit is 1.5 mm: 4 mm triangles are coarse for it, 1 mm ones are not
+    assert "1 mm meshes" in coarse_note(fine, np.ones(fine.n_triangles, bool), 1.5)
+    one = load_part(path, subdivide_to=1.4)
+    assert coarse_note(one, np.ones(one.n_triangles, bool), 1.5) is None
     with pytest.raises(PartError, match="positive"):
         load_part(path, subdivide_to=0.0)
     with pytest.raises(PartError, match="over the budget of 1,000"):      # refused before subdividing

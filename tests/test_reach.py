@@ -125,3 +125,24 @@ def test_scanner_looking_down_at_the_part_is_reachable_and_chains(robot):
 def test_home_faces_the_part():
     T = fk(Q_HOME)
     assert T[0, 3] > 0 and T[2, 2] < -0.999
+
+
+def test_chained_joints_reach_the_same_poses_without_full_turns(robot, rng):
+    """Poses visited in order: each joint shifted by whole turns to the value nearest the
+    previous pose's, within the limits. The flange poses are unchanged; a wrist that the solver
+    left a full turn away from the previous pose comes back; the elbow (±180°) is never shifted."""
+    from vpp.planning.reach import fk
+
+    lo, hi = np.array(UR5E_LIMITS).T
+    qs = [rng.uniform(lo / 2, hi / 2) for _ in range(6)]
+    qs[3][4] = qs[2][4] + 2 * math.pi - 0.3          # one full turn (less 0.3 rad) from the previous pose
+    qs[3][4] = qs[3][4] if qs[3][4] <= hi[4] else qs[3][4] - 4 * math.pi + 0.6
+    out = robot.chain(qs)
+    assert np.allclose(out[0], qs[0])
+    for q, c in zip(qs, out):
+        assert_close(fk(c)[:3, 3], fk(q)[:3, 3], atol=1e-6, what="chained flange position")
+        assert np.allclose(fk(c)[:3, :3], fk(q)[:3, :3], atol=1e-9)
+        assert np.all((c >= lo - 1e-12) & (c <= hi + 1e-12)) and c[2] == q[2]
+    assert abs(out[3][4] - out[2][4]) < math.pi                # no full turn between poses 2 and 3
+    travel = lambda seq: sum(np.abs(np.diff(np.array(seq), axis=0)).sum(axis=1))  # noqa: E731
+    assert travel(out) <= travel(qs) + 1e-9

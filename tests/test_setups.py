@@ -162,3 +162,41 @@ def test_vpp_plan_setups_command(box, tmp_path, capsys):
     assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--setups", "2", "--no-robot",
                  "--out", str(bad), "-q"]) == 2
     assert not bad.exists()
+
+
+def test_only_placements_the_part_rests_in_are_screened():
+    """The centre of mass against closed forms (a box, two boxes, a cylinder), and the tipping
+    angle of each placement: a cylinder rests on its ends only (on its side it touches the table
+    along a line); a mushroom whose cap overhangs its stem falls off the stem's foot, at atan of
+    the overhang over the height where it stands; a setup plan never lays a part where it falls."""
+    import trimesh
+
+    from scenes import box_mesh, make_part
+    from vpp.planning.setups import TIP_DEG, centre_of_mass, tipping_angle
+
+    cube = make_part([box_mesh([0, 0, 0], [10, 20, 40])])
+    assert np.allclose(centre_of_mass(cube), [5, 10, 20])
+    # a box on its 10 × 20 face: tipped over its nearer edge, 5 mm from the centre at 20 mm height
+    assert tipping_angle(cube, "+z") == pytest.approx(np.degrees(np.arctan2(5, 20)))
+    assert tipping_angle(cube, "+x") == pytest.approx(np.degrees(np.arctan2(10, 5)))
+    cyl = trimesh.creation.cylinder(radius=30.0, height=20.0, sections=64)
+    cylinder = make_part([(np.asarray(cyl.vertices), np.asarray(cyl.faces))])
+    assert np.allclose(centre_of_mass(cylinder), 0.0, atol=1e-9)
+    assert tipping_angle(cylinder, "+z") > 45 and tipping_angle(cylinder, "-z") > 45
+    assert all(tipping_angle(cylinder, up) < TIP_DEG for up in ("+x", "-x", "+y", "-y"))
+    # stem 10 × 10 × 50 under a cap 60 × 60 × 10 centred 25 mm off the stem's axis
+    mush = make_part([box_mesh([-5, -5, 0], [5, 5, 50]), box_mesh([-5, -30, 50], [55, 30, 60])])
+    x = (5000 * 0.0 + 36000 * 25.0) / 41000
+    z = (5000 * 25.0 + 36000 * 55.0) / 41000
+    assert np.allclose(centre_of_mass(mush), [x, 0, z])
+    assert tipping_angle(mush, "+z") == pytest.approx(np.degrees(np.arctan2(5 - x, z)))      # < 0: it falls
+    assert tipping_angle(mush, "-z") == pytest.approx(np.degrees(np.arctan2(min(x + 5, 55 - x, 30), 60 - z)))  # on the cap
+    # planned over setups: the stem's foot is never the placement chosen
+    roi = parse_roi({"specs": [{"name": "foot", "type": "flatness", "faces": [1]}]}, mush)
+    said = []
+    p = plan_setups(mush, roi, Scanner.preset(), max_setups=2, coverage="fov", candidate_options=OPTS,
+                    progress=said.append)
+    assert any("does not rest by itself with" in m and "+z up (its centre of mass is outside" in m for m in said)
+    assert len(p.solver["setups"]) == 2
+    for s in p.solver["setups"]:
+        assert s["part_up"] == "+z" if s["setup"] == 1 else tipping_angle(mush, s["part_up"]) >= TIP_DEG

@@ -240,7 +240,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     part, robot, turn, placement = placed(part, robot)
     roi_mask = roi.mask(part)
     roi_idx = np.flatnonzero(roi_mask)
-    coarse = coarse_note(part, roi_mask) if coverage != "fov" else None
+    coarse = (coarse_note(part, roi_mask, LEARNED_COARSE_EDGE_MM if coverage == "learned" else COARSE_EDGE_MM)
+              if coverage != "fov" else None)
     if coarse:
         say(f"warning: {coarse}")
     sample = (sampled_mask(part.face_ids, roi_mask, seed, SETUP_PER_FACE if setups else PER_FACE) if graded
@@ -455,6 +456,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             poses = refined
         else:
             say("refinement lost a face requirement: kept the unrefined poses")
+    if robot is not None and poses and all(q.joints_deg is not None for q in poses):
+        # each pose's joints nearest the previous pose's (whole turns of the ±360° joints)
+        chained = robot.chain([np.radians(q.joints_deg) for q in poses])
+        poses = [replace(q, joints_deg=np.degrees(c).tolist()) for q, c in zip(poses, chained)]
     # the learned model's calibrated probabilities of the final poses: for the report and the
     # check on setups of other draws
     probs = (pose_probabilities(part, scanner, poses, predictor) if graded and predictor is not None else None)
@@ -591,19 +596,24 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
 #: a ROI whose triangles are longer than this (area-weighted median of their longest edge, mm) is
 #: too coarse for coverage counted per triangle (the shipped model learnt on 1 mm meshes)
 COARSE_EDGE_MM = 4.0
+#: the same for the learned model, which learnt on 1 mm meshes: on 2 mm ones it predicts a small
+#: share of what it predicts on 1 mm ones for the same faces (a new user's 30° wedge: 8.6 % of a
+#: flat top where the simulation gives 100 %, and where 1 mm meshes give it too)
+LEARNED_COARSE_EDGE_MM = 1.5
 
 
-def coarse_note(part: Part, roi_mask: np.ndarray) -> str | None:
+def coarse_note(part: Part, roi_mask: np.ndarray, limit_mm: float = COARSE_EDGE_MM) -> str | None:
     """A warning when the ROI's triangles are too coarse for coverage counted per triangle (the
     simulation's and the learned model's), or None: half the ROI's area in triangles whose
-    longest edge is over :data:`COARSE_EDGE_MM`."""
+    longest edge is over ``limit_mm`` (:data:`COARSE_EDGE_MM`; :data:`LEARNED_COARSE_EDGE_MM`
+    for the learned model)."""
     idx = np.flatnonzero(roi_mask)
     if not len(idx):
         return None
     longest, w = part.edge_lengths[idx].max(axis=1), part.areas[idx]
     order = np.argsort(longest)
     median = float(longest[order][np.searchsorted(np.cumsum(w[order]), 0.5 * w.sum())])
-    if median <= COARSE_EDGE_MM:
+    if median <= limit_mm:
         return None
     how = ("give --edge-length 1 (vpp.plan: edge_length=1) to subdivide the mesh"
            if Path(part.source).suffix.lower() in (".ply", ".obj", ".stl") else "mesh the part finer (--edge-length 1)")

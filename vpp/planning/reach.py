@@ -343,6 +343,17 @@ class Robot:
 
     # -- public ---------------------------------------------------------------------------------
 
+    def chain(self, joints) -> list[np.ndarray]:
+        """Joint angles (rad, each (6,)) of poses visited in this order, each joint shifted by
+        whole turns to the value nearest the previous pose's within the limits: the same poses
+        (the UR's ±360° joints reach each angle twice), without the wrist turning a full circle
+        between two of them."""
+        out = []
+        for q in joints:
+            q = np.asarray(q, float)
+            out.append(q.copy() if not out else self._wrap_near(q, out[-1]))
+        return out
+
     def flange_target(self, T_part_scanner: np.ndarray) -> np.ndarray:
         """(4, 4) ``T_base_flange`` that puts the scanner at ``T_part_scanner``."""
         return self.T_base_part @ np.asarray(T_part_scanner, float) @ self.T_scanner_flange

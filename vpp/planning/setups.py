@@ -9,7 +9,9 @@ metrologist needs is a few setups, each with its poses: :func:`plan_setups`.
    :func:`vpp.planning.plan.plan` with the chosen coverage model (with ``choose_first``, the
    placement that the screening of step 2 finds best for every spec, the given one on a tie).
 2. While specs are left unmet and fewer than ``max_setups`` setups are planned, each placement
-   not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, at the
+   not yet used (the part with each of its axes up, :data:`vpp.planning.reach.AXES`, where it
+   rests on the table by itself (:func:`tipping_angle` ≥ :data:`TIP_DEG`: not on a rim, an edge,
+   or a face its centre of mass is not over; a fixture that holds it otherwise is not modelled), at the
    first setup's yaw and turned by quarter turns from it, resting on the same table: its lowest point at the
    first placement's lowest point, its footprint centred where the first one was) is screened
    by theoretical visibility: for
@@ -46,6 +48,48 @@ from vpp.planning.plan import Plan, face_requirements, placed, plan, reachable_c
 from vpp.planning.reach import AXES, Robot, part_placement
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
+
+
+#: a placement is kept when the part must be tipped by at least this much (degrees) before it
+#: falls over: its centre of mass above its support polygon, this far inside it for its height
+TIP_DEG = 5.0
+
+
+def centre_of_mass(part: Part) -> np.ndarray:
+    """(3,) the centre of mass of the solid the closed mesh bounds (uniform density: the signed
+    tetrahedra from the origin to each triangle); the area-weighted centre of the surface where
+    the mesh encloses no volume."""
+    c = part.corners
+    vol = np.einsum("ij,ij->i", c[:, 0], np.cross(c[:, 1], c[:, 2])) / 6.0
+    total = vol.sum()
+    size = float(np.ptp(part.vertices, axis=0).max()) if len(part.vertices) else 0.0
+    if abs(total) <= 1e-9 * max(size, 1e-9) ** 3:
+        return (part.areas @ part.barycentres) / max(part.areas.sum(), 1e-300)
+    return (vol @ c.sum(axis=1) / 4.0) / total
+
+
+def tipping_angle(part: Part, up: str, centre: np.ndarray | None = None) -> float:
+    """How far (degrees) the part, resting on the table with axis ``up`` up, must be tipped
+    before it falls: atan(the distance from its centre of mass, seen from above, to the edge of
+    its support polygon (the convex hull of the points it touches the table with) / the centre's
+    height). Negative where the centre is outside the polygon (it falls); 0 where it touches the
+    table along a line or at a point only (a cylinder on its side, a part on an edge)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    R = part_placement((0.0, 0.0, 0.0), up)[:3, :3]
+    v = part.vertices @ R.T
+    com = R @ (centre_of_mass(part) if centre is None else centre)
+    size = float(np.ptp(v, axis=0).max())
+    low = v[:, 2].min()
+    touch = v[v[:, 2] <= low + 1e-6 * size + 1e-4][:, :2]
+    try:
+        hull = ConvexHull(touch)
+    except (QhullError, ValueError):          # fewer than 3 points, or all on one line
+        return 0.0
+    if hull.volume <= 1e-9 * size * size:     # (the area, in 2-D)
+        return 0.0
+    inside = -float(np.max(hull.equations[:, :2] @ com[:2] + hull.equations[:, 2]))   # to the nearest edge
+    return float(np.degrees(np.arctan2(inside, max(com[2] - low, 1e-9))))
 
 
 def resting_placement(part: Part, like: np.ndarray, up: str, yaw_deg: float = 0.0) -> np.ndarray:
@@ -109,7 +153,17 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     yaw = float(np.degrees(np.arctan2(turned[1, 0], turned[0, 0])))
     # each axis up, at the first setup's yaw and a quarter, half and three quarters of a turn
     # from it (a side that faced away from the robot, or stood side-on to it, then faces it)
-    free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG}
+    # only placements the part rests in by itself (a part on its rim or on an edge needs a fixture,
+    # which the cell does not model)
+    centre = centre_of_mass(part)
+    tips = {up: tipping_angle(part, up, centre) for up in AXES}
+    falls = [up for up in AXES if tips[up] < TIP_DEG]
+    if falls:
+        say("placements left out: the part does not rest by itself with " + ", ".join(
+            f"{up} up ({'its centre of mass is outside its support' if tips[up] < 0 else 'on a line or a point' if tips[up] == 0 else f'tips over at {tips[up]:.1f}°'})"
+            for up in falls))
+    free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG
+            if up not in falls}
     if choose_first:
         given = {(up_of[0][0], 0.0): first}
         others = {k: T for k, T in free.items() if not np.allclose(T[:3, :3], first[:3, :3], atol=1e-9)}
