@@ -160,7 +160,7 @@ def test_diagnose_bad_recordings(tmp_path):
     assert r.returncode == 2 and "r0" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_plan_command_and_library_share_their_defaults():
+def test_plan_command_and_library_share_their_defaults(monkeypatch):
     """`vpp plan` and vpp.plan() give the same plan for the same inputs: no default of the
     command line differs from the library's."""
     import inspect
@@ -174,6 +174,21 @@ def test_plan_command_and_library_share_their_defaults():
     assert args.time_limit == lib["time_limit_s"].default
     assert args.seed == lib["seed"].default and args.redundancy == lib["redundancy"].default
     assert args.coverage == lib["coverage"].default
+    # and the part is read the same way: the command's meshing defaults are the library's
+    import vpp
+    import vpp.simulation.part as part_module
+
+    assert args.edge_length is None and args.max_triangles is None
+    seen = {}
+
+    def read(path, **kw):
+        seen.update(kw)
+        raise part_module.PartError("read")
+
+    monkeypatch.setattr(part_module, "load_part", read)
+    with pytest.raises(part_module.PartError):
+        vpp.plan("part.step", {"specs": []})
+    assert seen["edge_length"] is None and seen["max_triangles"] is None and seen["subdivide_to"] is None
 
 
 @pytest.mark.parametrize("where", ["file", "under_file"])

@@ -185,6 +185,18 @@ def test_mesh_without_face_id_is_split_at_sharp_edges(tmp_path):
         assert np.abs(n - n[0]).max() < 1e-6
     sphere = trimesh.creation.icosphere(subdivisions=3)
     assert len(np.unique(split_at_sharp_edges(sphere.vertices, sphere.faces))) == 1
+    # a wedge whose slope meets the top at 25°: one face at the default 30°, two below 25°
+    # (`vpp info --sharp-angle 20`)
+    from vpp.cli import main
+
+    a = np.radians(25.0)
+    profile = [(0, 0), (60, 0), (60, 10), (30, 10), (0, 10 + 30 * np.tan(a))]
+    wedge = trimesh.creation.extrude_triangulation(np.array(profile), np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]]), 20.0)
+    wedge.export(tmp_path / "wedge.stl")
+    assert len(load_part(tmp_path / "wedge.stl").faces) == 6
+    assert len(load_part(tmp_path / "wedge.stl", sharp_angle_deg=20.0).faces) == 7
+    assert main(["info", str(tmp_path / "wedge.stl"), "--sharp-angle", "20", "-q"]) == 0
+    assert main(["info", str(tmp_path / "wedge.stl"), "--sharp-angle", "0", "-q"]) == 2
 
 
 def test_bad_parts_give_one_clear_error(tmp_path, block_step):
@@ -216,6 +228,8 @@ def test_bad_parts_give_one_clear_error(tmp_path, block_step):
     write_mesh_ply(tmp_path / "fin.ply", v, np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4]]))
     cases["fin.ply"] = "not manifold"
     cases["missing.stl"] = "file not found"
+    (tmp_path / "parts.step").mkdir()
+    cases["parts.step"] = "a folder, not a part file"
     for name, words in cases.items():
         with pytest.raises(PartError) as err:
             load_part(tmp_path / name)

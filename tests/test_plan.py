@@ -1,6 +1,7 @@
 """The planner on a box on a table: FOV and simulated plans, plan.json, report, errors."""
 
 import json
+import re
 import shutil
 import subprocess
 
@@ -48,6 +49,15 @@ def test_fov_plan_covers_the_top_and_a_side(box):
         cov |= visible(box, Scanner.preset(), ScanConfig(np.array(pose["T_part_scanner"]), pose["exposure_us"]))
     top = box.face_ids == 1
     assert box.areas[cov & top].sum() >= 0.95 * box.areas[top].sum()
+    # where the simulation of those poses acquires less than required, the plan warns, naming
+    # exactly those faces (and says nothing where it acquires enough)
+    short = sorted({int(f) for s in d["specs"] for f, v in s["predicted"]["simulated"].items()
+                    if v + 1e-9 < s["required_coverage"]})
+    warned = [w for w in d["solver"].get("warnings", []) if w.startswith("FOV-only")]
+    if short:
+        assert len(warned) == 1 and [int(f) for f in re.findall(r"face (\d+) \(", warned[0])] == short, warned
+    else:
+        assert not warned
 
 
 def test_fov_plan_scans_at_the_scanners_default_exposure(box):
@@ -126,6 +136,8 @@ def test_vpp_plan_command_and_report(tmp_path, box):
     assert all(len(p["joints_deg"]) == 6 for p in d["poses"])
     html = (out / "report.html").read_text()
     assert "top_flat" in html and "data:image/png;base64," in html
+    # the plan's warnings (FOV-only: what the simulation of its poses acquires) are on the page
+    assert all(f"<b>Warning:</b> {w}" in html for w in d["solver"].get("warnings", []))
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("headless Chromium is not installed (scripts/test.sh installs it as root)")
@@ -153,6 +165,7 @@ def test_vpp_plan_exposures_option(tmp_path, box, capsys):
                  "--out", str(out), "-q"]) == 0
     d = json.loads((out / "plan.json").read_text())
     assert d["poses"] and {p["exposure_us"] for p in d["poses"]} == {3000.0}
+    capsys.readouterr()                      # (its warnings)
     bad = tmp_path / "bad"
     assert main(["plan", str(mesh), "--roi", str(roi), "--exposures", "1000", "90000", "--out", str(bad), "-q"]) == 2
     err = capsys.readouterr().err
@@ -180,6 +193,7 @@ def test_vpp_plan_cap_views_option(tmp_path, box, capsys):
                      "--out", str(out), "-q"]) == 0
         counts[n] = json.loads((out / "plan.json").read_text())["solver"]["candidates"]
     assert counts[12] - counts[5] == 4 * 7
+    capsys.readouterr()                      # (their warnings)
     bad = tmp_path / "bad"
     assert main(["plan", str(mesh), "--roi", str(roi), "--cap-views", "0", "--out", str(bad), "-q"]) == 2
     err = capsys.readouterr().err
@@ -536,6 +550,8 @@ def test_learned_setups_plan_meets_each_face_in_every_sampled_setup(box, monkeyp
     one = plan(box, roi, Scanner.preset(), coverage="learned", predictor=pred, candidate_options=opts,
                learned_objective="setups", learned_setups=6, max_poses=1)
     assert len(one.poses) == 1 and one.solver["learned_setups"]["met"] >= trade[0]["setups_met"]
+    # the solver's figures are of the plan before the cut, and the plan says so
+    assert one.solver["max_poses"] == {"max_poses": 1, "optimum_robot_poses": p.robot_poses}
     # the report says the plan's estimate and shows the trade-off, one row per pose count
     from vpp.planning.report import write_report
 
@@ -731,3 +747,49 @@ def test_learned_setups_margin_raises_each_setups_requirement(box, monkeypatch):
     assert got[1] >= 0.3 - 1e-6 and got[3] >= 0.15 - 1e-6            # requirement + margin in every setup
     assert base[1] < 0.3 or base[3] < 0.15                           # which the plain plan does not give
     assert wide.solver["learned_setups"]["met"] == 6 and all(s["status"] == "ok" for s in wide.specs)
+
+
+def test_a_plan_on_a_coarse_mesh_warns_once(tmp_path, capsys):
+    """A 12-triangle box planned with the simulated coverage: the warning that its triangles are
+    too coarse is in plan.json's solver warnings and said once on stderr, not on every spec."""
+    import trimesh
+
+    m = trimesh.creation.box((60, 40, 25))
+    fid = 1 + np.argmax(np.concatenate([m.face_normals, -m.face_normals], axis=1), axis=1)
+    mesh = tmp_path / "box.ply"
+    write_mesh_ply(mesh, m.vertices + [0, 0, 12.5], m.faces, fid)
+    roi = tmp_path / "roi.json"
+    roi.write_text(json.dumps({"specs": [{"name": "top", "type": "flatness", "faces": [3]},
+                                         {"name": "side", "type": "flatness", "faces": [1]},
+                                         {"name": "bottom", "type": "flatness", "faces": [6]}]}))
+    out = tmp_path / "plan"
+    rc = main(["plan", str(mesh), "--roi", str(roi), "--coverage", "simulated", "--scale", "0.1", "--no-robot",
+               "--cap-views", "4", "--exposures", "1000", "--out", str(out), "-q"])
+    printed = capsys.readouterr()
+    d = json.loads((out / "plan.json").read_text())
+    assert rc == 2 and any(s["status"] != "ok" for s in d["specs"])       # the bottom is on the table
+    assert len(d["solver"]["warnings"]) == 1 and "coarse" in d["solver"]["warnings"][0]
+    assert printed.err.count("triangles are coarse") == 1 and "triangles are coarse" not in printed.out
+
+
+def test_poses_that_only_add_to_faces_that_cannot_be_met_are_counted():
+    """A box on a 260 mm plate: the plate (100 % required, its part under the box hidden) cannot
+    be met and is planned for the most it can get, which takes poses the box's top does not
+    need. The plan counts them, and the plan of the top alone is no larger than what is left."""
+    from scenes import grid_plane
+    from vpp.simulation.part import Part
+
+    box = faced_box(2)
+    v, t = grid_plane(260.0, 10.0)
+    part = Part(np.vstack([box.vertices, v]), np.vstack([box.triangles, t + len(box.vertices)]),
+                np.concatenate([box.face_ids, np.full(len(t), 7)]), {1: "top"}, name="box on plate")
+    specs = [{"name": "top", "type": "flatness", "faces": [1]},
+             {"name": "plate", "type": "flatness", "faces": [7], "required_coverage": 1.0}]
+    said = []
+    p = plan(part, parse_roi({"specs": specs}, part), Scanner.preset(), coverage="fov", candidate_options=OPTS,
+             progress=said.append)
+    assert [s["status"] for s in p.specs] == ["ok", "unreachable"]
+    extra = p.solver["best_effort_poses"]
+    assert 1 <= extra < p.robot_poses and any("add only to faces that cannot be met" in m for m in said)
+    alone = plan(part, parse_roi({"specs": specs[:1]}, part), Scanner.preset(), coverage="fov", candidate_options=OPTS)
+    assert alone.ok and alone.robot_poses <= p.robot_poses - extra and "best_effort_poses" not in alone.solver

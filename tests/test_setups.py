@@ -140,7 +140,8 @@ def test_vpp_plan_setups_command(box, tmp_path, capsys):
     roi.write_text(json.dumps(SPECS))
     # one setup: the bottom's specs fail, and the message points at --setups
     assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--out", str(tmp_path / "one"), "-q"]) == 2
-    assert "--setups 2" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--setups 2" in err and "see less of face 2 (0% of it, 95% required)" in err, err
     out = tmp_path / "two"
     assert main(["plan", str(mesh), "--roi", str(roi), "--coverage", "fov", "--setups", "3", "--out", str(out), "-q"]) == 0
     d = json.loads((out / "plan.json").read_text())
@@ -152,7 +153,8 @@ def test_vpp_plan_setups_command(box, tmp_path, capsys):
                                                               for i in d["solver"]["setups"][k - 1]["poses"]]
         assert (out / f"setup-{k}" / "report.html").is_file()
     html = (out / "report.html").read_text()
-    assert "fixtured 2 times" in html and html.count("data:image/png;base64,") == 3
+    # the overview from two sides, then each setup's
+    assert "fixtured 2 times" in html and html.count("data:image/png;base64,") == 4
     bottom = tmp_path / "bottom.json"
     bottom.write_text(json.dumps({"specs": [SPECS["specs"][1]]}))
     assert main(["plan", str(mesh), "--roi", str(bottom), "--coverage", "fov", "--part-up", "auto",

@@ -15,9 +15,10 @@ __version__ = "0.1.0"
 def plan(part, roi, scanner=None, **options):
     """Plan the scans of a part's GPS specifications (the library form of ``vpp plan``).
 
-    ``part``: a :class:`vpp.simulation.part.Part` or a path (STEP meshed at ``edge_length``,
-    default 1 mm, coarser where that gives more than ``max_triangles``, default 1 000 000; or a
-    mesh, used as given, or subdivided to ``edge_length`` where that is given); ``roi``: a
+    ``part``: a :class:`vpp.simulation.part.Part` or a path, read as ``vpp plan`` reads it (STEP
+    meshed at ``edge_length``, by default 0.5 mm or coarser where that gives more than
+    ``max_triangles``, default 1 000 000; or a mesh, used as given, or subdivided to
+    ``edge_length`` where that is given); ``roi``: a
     :class:`vpp.planning.roi.Roi`, a roi.json path or the roi.json content as a dict;
     ``scanner``: a :class:`vpp.simulation.scanner.Scanner`, a scanner.json path or None (the
     preset). ``robot``: as ``vpp plan``, by default the UR5e cell with the part at its default
@@ -41,7 +42,7 @@ def plan(part, roi, scanner=None, **options):
     from vpp.planning.plan import plan as _plan
     from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
     from vpp.planning.roi import Roi, load_roi, parse_roi
-    from vpp.simulation.part import MAX_TRIANGLES, Part, load_part
+    from vpp.simulation.part import Part, load_part
     from vpp.simulation.scanner import Scanner
 
     from numbers import Integral, Real
@@ -99,9 +100,12 @@ def plan(part, roi, scanner=None, **options):
                             f"terms.json, or vpp.simulation.terms.make_term's), got {bad[0]!r}")
     if not isinstance(part, Part):
         inputs["part"] = file_hash(part)
-        edge = options.pop("edge_length", None)     # a mesh is subdivided only when it is given
-        part = load_part(part, edge_length=1.0 if edge is None else edge,
-                         max_triangles=options.pop("max_triangles", MAX_TRIANGLES), subdivide_to=edge)
+        # meshed as `vpp plan` meshes it (ε_l 0.5 mm within the triangle budget unless given; a
+        # mesh is subdivided only when it is given)
+        edge = options.pop("edge_length", None)
+        part = load_part(part, edge_length=edge, max_triangles=options.pop("max_triangles", None),
+                         subdivide_to=edge, progress=options.get("progress"),
+                         sharp_angle_deg=options.pop("sharp_angle_deg", 30.0))
     if isinstance(roi, (str, Path)):
         inputs["roi"] = file_hash(roi)
         roi = load_roi(roi, part)

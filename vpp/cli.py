@@ -45,6 +45,9 @@ def _add_part_args(p: argparse.ArgumentParser) -> None:
                         "1000000 when --edge-length is not given)")
     p.add_argument("--chord-error", type=float, default=0.05, metavar="FRACTION",
                    help="STEP meshing: chord error ε_c as a fraction of the edge length (default 0.05)")
+    p.add_argument("--sharp-angle", type=float, default=30.0, metavar="DEG",
+                   help="a mesh without face ids: split into faces at edges whose triangles' normals differ "
+                        "by more than DEG (default 30; lower it where two faces meet at 30° or less)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
 
 
@@ -57,8 +60,11 @@ def _add_scanner_arg(p: argparse.ArgumentParser) -> None:
 def _load_part(args, say):
     from vpp.simulation.part import load_part
 
+    if not 0 < args.sharp_angle < 180:
+        raise VppErrorArg(f"--sharp-angle must be in (0, 180) degrees, got {args.sharp_angle:g}")
     return load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
-                     max_triangles=args.max_triangles, subdivide_to=args.edge_length)
+                     max_triangles=args.max_triangles, subdivide_to=args.edge_length,
+                     sharp_angle_deg=args.sharp_angle)
 
 
 def _load_scanner(args):
@@ -280,26 +286,44 @@ def cmd_plan(args) -> int:
             (out / f"setup-{k}").mkdir()
             sub.save(out / f"setup-{k}" / "plan.json")
             write_report(out / f"setup-{k}", part, scanner, sub, roi.mask(part))
+    import re
+
+    warned = [re.sub(r"^setup \d+: ", "", w) for w in result.solver.get("warnings", [])]
     for spec in result.specs:
         line = f"{spec['name']}: {spec['status']}" + (f" (setup {spec['setup']})" if "setup" in spec else "")
-        if spec.get("reason"):
-            line += f" ({spec['reason']})"
+        reason = spec.get("reason", "")
+        for w in warned:          # a plan-wide warning is said once, at the end, not on every spec
+            reason = reason.replace(f"; {w}", "")
+        if reason:
+            line += f" ({reason})"
         print(line)
     robot_poses = result.robot_poses
     n_setups = f" in {len(result.setup_plans)} setups" if result.setup_plans else ""
     print(f"{robot_poses} poses{n_setups}" + (f" ({len(result.poses)} scans)" if robot_poses != len(result.poses) else "")
           + f"; wrote {args.out}/plan.json and report.html"
           + (f", and each setup's in {args.out}/setup-N/" if result.setup_plans else ""))
+    if result.ok and result.solver.get("warnings") and args.quiet:
+        for w in result.solver["warnings"]:        # (said with the progress otherwise)
+            print(f"vpp plan: warning: {w}", file=sys.stderr)
     if not result.ok:
         hint = ""
         # a face that the reachable poses do not even see (on the table, turned away) may be seen
         # from another placement; one they see but the model does not acquire would not be
-        hidden = [f for f, v in result.solver.get("unreachable_faces", {}).items() if v["visible"] + 1e-9 < v["required"]]
+        unseen = result.solver.get("unreachable_faces", {})
+        hidden = [f for f, v in unseen.items() if v["visible"] + 1e-9 < v["required"]]
         if args.setups == 1 and robot is not None and hidden:
-            from vpp.planning.plan import faces_text
-
-            hint = (f"; {faces_text(hidden)} {'is' if len(hidden) == 1 else 'are'} not seen from any reachable pose, "
-                    "and may be from a second setup: --setups 2")
+            shown = hidden if len(hidden) <= 8 else hidden[:8]
+            hint = ("; the reachable poses of this placement see less of face"
+                    + ("s " if len(hidden) > 1 else " ")
+                    + ", ".join(f"{f} ({unseen[f]['visible']:.0%} of it, {unseen[f]['required']:.0%} required)"
+                                for f in shown)
+                    + (f" and {len(hidden) - len(shown)} more" if len(hidden) > len(shown) else "")
+                    + " than required: another placement may see more (--setups 2), unless the face is inside "
+                    "a hole too deep or narrow for any")
+        extra = sum(int(p.solver.get("best_effort_poses", 0)) for p in (result.setup_plans or [result]))
+        if extra:
+            hint += (f"; {extra} of the {result.robot_poses} poses only add to faces that cannot be met (a plan "
+                     "without them: --max-poses, per setup)")
         if result.solver.get("warnings"):
             hint += "; " + "; ".join(result.solver["warnings"])
         print(f"vpp plan: error: {args.roi}: not every specification can be met (see above){hint}", file=sys.stderr)

@@ -371,7 +371,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 bound = max(float(res.bound), float(len(chosen)))
                 res = replace(res, status=f"{res.status}, optimal by exhaustive search", bound=bound,
                               gap=max(0.0, (res.objective - bound) / res.objective))
+        optimum_poses = None
         if max_poses is not None and len(chosen) > max_poses:
+            optimum_poses = len({cands[members[j][0]].view for j in chosen})
             # Keep the max_poses of the optimum that together meet the most requirements
             # (greedy on the optimum's own poses), in their scanning order; under --robust, first
             # the most what-if setups met in full (the blocks of groups_opt), then requirements.
@@ -392,11 +394,32 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 chosen = scan_order(tradeoff[-1][0], positions[[m[0] for m in members]])
             else:
                 chosen = [j for j in chosen if j in keep]
+        only_best_effort = 0
+        if unmet_groups and len(chosen) > 1:
+            # the poses that add only to faces that cannot be met: dropped one by one (the last
+            # first) while every face that can be met still is
+            met_need = np.array([r for _, r in groups_opt]) - 1e-9
+            can = np.array([i % len(groups) not in unmet_groups for i in range(len(groups_opt))])
+            keep = list(chosen)
+            for j in reversed(chosen):
+                trial = [k for k in keep if k != j]
+                if trial and np.all(group_coverage(A_opt, areas_opt, groups_opt, trial, redundancy)[can]
+                                    >= met_need[can]):
+                    keep = trial
+            only_best_effort = len({cands[members[j][0]].view for j in chosen}) - len(
+                {cands[members[j][0]].view for j in keep})
         solver = {"status": res.status, "objective": res.objective, "bound": res.bound, "gap": res.gap,
                   "seconds": res.seconds, "greedy": res.greedy_size, "candidates": len(cands),
                   # with N = 1 a view scanned at two exposures is one robot pose (two scans)
                   "redundancy": int(redundancy), "robot_poses": len({cands[members[j][0]].view for j in chosen}),
                   "exposures_per_pose": int(exposures_per_pose)}
+        if only_best_effort:
+            solver["best_effort_poses"] = int(only_best_effort)
+            say(f"{only_best_effort} of the {solver['robot_poses']} poses add only to faces that cannot be met; "
+                f"the other {solver['robot_poses'] - only_best_effort} meet every spec that can be met")
+        if optimum_poses is not None:
+            # objective, bound and gap are the set cover's, of the plan before it was cut to max_poses
+            solver["max_poses"] = {"max_poses": int(max_poses), "optimum_robot_poses": optimum_poses}
         if coverage == "learned":
             solver["learned_objective"] = learned_objective
             if expected:
@@ -436,7 +459,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                   "seconds": 0.0, "greedy": None, "candidates": 0}
     n_robot = solver.get("robot_poses", len(chosen))
     say(f"set cover: {n_robot} poses" + (f" ({len(chosen)} scans)" if n_robot != len(chosen) else "")
-        + f" ({solver['status']}, gap {solver['gap']})")
+        + (f" ({solver['status']}, gap {solver['gap']:.2f})" if isinstance(solver.get("gap"), (int, float))
+           else f" ({solver['status']})"))
     poses = [PlannedPose(cands[i].T_part_scanner, cands[i].exposure_us,
                          (np.degrees(joints[cands[i].view]).tolist() if cands[i].view in joints else None),
                          i, cands[i].kind) for i in chosen]
@@ -505,8 +529,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         elif any(f in unmet_faces for f in short):
             status = "unreachable"
             bad = sorted(f for f in short if f in unmet_faces)
-            why = (f"{faces_text(bad)} cannot reach {s.required_coverage:.0%} coverage from any reachable "
-                   f"candidate pose under the {coverage} model (the most those poses give: "
+            why = (f"{faces_text(bad)} cannot reach {s.required_coverage:.0%} coverage from any "
+                   + ("reachable " if robot is not None else "")
+                   + f"candidate pose under the {coverage} model (the most those poses give: "
                    + ", ".join(f"face {f} at {achievable[f]:.0%}" for f in bad) + ")")
             if coverage != "fov":
                 why += ("; those poses see " + ", ".join(f"{seen_best[f]:.0%} of face {f}" for f in bad)
@@ -540,6 +565,22 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         solver["part_in_base"] = placement.tolist()
     if coarse:
         solver["warnings"] = [coarse]
+    if coverage == "fov":
+        # FOV-only counts every visible triangle acquired; where the simulation of the same poses
+        # acquires much less (glossy metal seen at the wrong angle or exposure), say so
+        short = {}
+        for sp in specs:
+            sim = sp["predicted"].get("simulated")
+            if sp["status"] == "ok" and sim:
+                short.update({f: (v, sp["required_coverage"]) for f, v in sim.items()
+                              if v + 1e-9 < sp["required_coverage"] and (f not in short or short[f][1] < sp["required_coverage"])})
+        if short:
+            note = ("FOV-only: the simulation of these poses acquires less than required of " + ", ".join(
+                        f"face {f} ({v:.0%}, {r:.0%} required)" for f, (v, r) in sorted(short.items(), key=lambda x: int(x[0])))
+                    + ": the scanner may not acquire what theoretical visibility promises; plan with "
+                    "--coverage simulated or learned")
+            say(f"warning: {note}")
+            solver.setdefault("warnings", []).append(note)
     if unmet_faces:
         solver["unreachable_faces"] = {str(f): {"required": float(req[f]), "achievable": float(achievable[f]),
                                                 "visible": float(seen_best[f])} for f in sorted(unmet_faces)}

@@ -47,12 +47,14 @@ def frustum_lines(scanner: Scanner, T_part_scanner: np.ndarray) -> list[np.ndarr
 VIEW_DIRECTION = (0.9, -1.3, 1.2)
 
 
-def view_frame(part_in_base=None) -> tuple[np.ndarray, np.ndarray]:
-    """(direction, up) of the overview in the part's frame: :data:`VIEW_DIRECTION` and the base
-    frame's +z turned by the placement's rotation (``solver["part_in_base"]``, 4×4), so a part
-    laid on another face or turned is seen as it stands on the table, not as its CAD lies."""
+def view_frame(part_in_base=None, behind: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(direction, up) of the overview in the part's frame: :data:`VIEW_DIRECTION` (``behind``:
+    turned half a turn about the vertical, the other side) and the base frame's +z turned by the
+    placement's rotation (``solver["part_in_base"]``, 4×4), so a part laid on another face or
+    turned is seen as it stands on the table, not as its CAD lies."""
     R = np.eye(3) if part_in_base is None else np.asarray(part_in_base, float)[:3, :3]
-    return R.T @ np.asarray(VIEW_DIRECTION, float), R.T @ np.array([0.0, 0.0, 1.0])
+    d = np.asarray(VIEW_DIRECTION, float) * ([-1.0, -1.0, 1.0] if behind else 1.0)
+    return R.T @ d, R.T @ np.array([0.0, 0.0, 1.0])
 
 
 def overview_picture(part: Part, scanner: Scanner, colors: np.ndarray, poses: list[np.ndarray],
@@ -87,7 +89,8 @@ def _placed_as(setup: dict) -> str:
 
 
 def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_mask: np.ndarray) -> list[str]:
-    """Write report.html and coverage.png into ``out_dir``; returns the files written."""
+    """Write report.html, coverage.png and coverage_back.png (the part from the other side) into
+    ``out_dir``; returns the files written."""
     out_dir = Path(out_dir)
     covered = plan.covered.get(plan.coverage_model)
     if covered is None:
@@ -102,6 +105,12 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     png = _png(img)
     (out_dir / "coverage.png").write_bytes(png)
     b64 = base64.b64encode(png).decode("ascii")
+    # and from the other side (half a turn about the vertical): the faces the first view hides
+    back_dir, _ = view_frame(plan.solver.get("part_in_base"), behind=True)
+    back_png = _png(overview_picture(part, scanner, colors, [p.T_part_scanner for p in plan.poses],
+                                     direction=back_dir, up=up))
+    (out_dir / "coverage_back.png").write_bytes(back_png)
+    back_b64 = base64.b64encode(back_png).decode("ascii")
     e = html.escape
     setup_imgs = []                # a plan over setups: the part as it lies in each, with that setup's poses
     for k, sub in enumerate(getattr(plan, "setup_plans", None) or [], 1):
@@ -184,6 +193,10 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
             f"setup {st['setup']} with its {_placed_as(st)}, poses "
             f"{st['poses'][0] + 1}–{st['poses'][-1] + 1}" if st["poses"] else f"setup {st['setup']} ({_placed_as(st)}), no pose"
             for st in setups) + " (each setup's own plan and report in setup-N/; positions in the part's frame).")
+    cut = solver.get("max_poses")
+    cut_line = (f" (of the set cover's {cut['optimum_robot_poses']}-pose plan, cut to the {cut['max_poses']} "
+                "poses that meet the most requirements by --max-poses)" if cut else "")
+    warn_line = "".join(f"<p><b>Warning:</b> {e(w)}</p>\n" for w in solver.get("warnings", []))
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
@@ -196,12 +209,13 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ backg
 <h1>Scan plan for {e(part.name)}</h1>
 <p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
 solver {e(str(solver.get('status')))}, objective {_num(solver.get('objective'))}, bound {_num(solver.get('bound'))},
-gap {_num(solver.get('gap'), '.0%')}, {solver.get('seconds_total', 0):.1f} s in all.
+gap {_num(solver.get('gap'), '.0%')}{cut_line}, {solver.get('seconds_total', 0):.1f} s in all.
 Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}{setups_line}</p>
-<p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
+{warn_line}<p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
 <span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered{' (blends: the expected covered share)' if graded else ''}
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
 <img id="coverage" alt="part coloured by predicted coverage with the poses as frusta" src="data:image/png;base64,{b64}">
+<img id="coverage-back" alt="the same from the other side" src="data:image/png;base64,{back_b64}">
 {''.join(setup_imgs)}
 <h2>Specifications</h2>
 <table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th>{robust_th}<th>status</th></tr>
@@ -213,4 +227,4 @@ Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_l
 </body></html>
 """
     (out_dir / "report.html").write_text(page, encoding="utf-8")
-    return ["report.html", "coverage.png"]
+    return ["report.html", "coverage.png", "coverage_back.png"]

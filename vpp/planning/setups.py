@@ -295,6 +295,9 @@ def _combine(roi, plans: list[Plan], where, up_of, spec_setup, seconds: float) -
               "gap": max((float(p.solver["gap"]) for p in plans if p.solver.get("gap") is not None), default=None),
               "seconds": sum(float(p.solver.get("seconds") or 0) for p in plans),
               "robot_poses": sum(p.robot_poses for p in plans), "setups": setups, "seconds_total": seconds}
+    warnings = [f"setup {k + 1}: {w}" for k, p in enumerate(plans) for w in p.solver.get("warnings", [])]
+    if warnings:
+        solver["warnings"] = warnings
     covered = {}
     for p in plans:
         for m, c in p.covered.items():

@@ -257,6 +257,8 @@ def load_part(path: str | Path, edge_length: float | None = EDGE_LENGTH_MM, chor
             faces, non-finite coordinates or non-manifold edges.
     """
     path = Path(path)
+    if path.is_dir():
+        raise PartError(f"{path}: a folder, not a part file (STEP, PLY, OBJ or STL)")
     if not path.is_file():
         raise PartError(f"{path}: file not found")
     if path.stat().st_size == 0:
