@@ -127,11 +127,18 @@ def test_bad_recordings_raise_one_line_naming_the_folder(stair, tmp_path):
     good.save(tmp_path / "set" / "rec_good", images=False)
     good.save(empty, images=False)
     write_points_ply(empty / "points.ply", np.zeros((0, 3)))
-    with pytest.raises(RecordingError, match="rec_empty"):
-        load_recordings(tmp_path / "set")
+    # a scan that acquired nothing is read (an outcome beside the others), and alone refused
+    both = load_recordings(tmp_path / "set")
+    assert [len(r.points) > 0 for r in both] == [False, True]
+    with pytest.raises(RecordingError, match="rec_empty: no recorded point in it"):
+        diagnose(part, scanner, both[:1])
     (empty / "points.ply").unlink()
     (empty / "config.json").unlink()
     assert len(load_recordings(tmp_path / "set")) == 1
+    # recordings one level deeper are not silently left out
+    good.save(tmp_path / "set" / "more" / "rec_deep", images=False)
+    with pytest.raises(RecordingError, match="more holds recording folders of its own"):
+        load_recordings(tmp_path / "set")
 
 
 def test_recordings_of_a_finer_camera_are_thinned_to_the_simulations_density(stair):
@@ -151,6 +158,17 @@ def test_recordings_of_a_finer_camera_are_thinned_to_the_simulations_density(sta
     assert all(np.array_equal(a.points, b.points) for a, b in zip(thinned, again))
     same = _recordings(stair, "none", n=2, scale=0.25)
     assert match_density(part, scanner, same, 0.25, seed=1) == (same, 1.0)
+    # points on the table and the clamps are not the camera's resolution: a scene of 10× the
+    # part's points in front of the scanner, 20 mm and more off the part, thins nothing
+    rng = np.random.default_rng(2)
+    scene = []
+    for r in same:
+        lo, hi = part.bounds
+        table = np.column_stack([rng.uniform(lo[0] - 80, hi[0] + 80, 10 * len(r.points)),
+                                 rng.uniform(lo[1] - 80, hi[1] + 80, 10 * len(r.points)),
+                                 np.full(10 * len(r.points), lo[2] - 20.0)])
+        scene.append(Recording(r.config, np.vstack([r.points, r.config.to_scanner(table)]), source=r.source))
+    assert match_density(part, scanner, scene, 0.25, seed=1) == (scene, 1.0)
 
 
 # -- the diagnosis -----------------------------------------------------------------------------
@@ -163,6 +181,26 @@ def test_control_is_none_and_reports(stair, tmp_path):
     assert out["effect"] == "none" and {"located", "ranking", "fit", "effect"} <= set(out)
     html = (tmp_path / "report.html").read_text()
     assert "data:image/png;base64," in html and (tmp_path / "mismatch_before_0.png").is_file()
+
+
+def test_a_scene_with_most_points_off_the_part_is_compared_not_refused(stair):
+    """A recording whose points are mostly the scene (30× the part's points on a table 20 mm
+    below it): its part is still in it, so it is compared (the off-part share differs) rather
+    than refused as not overlapping; one with no point on the part still is."""
+    part, scanner, _ = stair
+    rec = _recordings(stair, "none", n=1, scale=0.2)[0]
+    lo, hi = part.bounds
+    rng = np.random.default_rng(4)
+    n = 30 * len(rec.points)
+    table = np.column_stack([rng.uniform(lo[0] - 150, hi[0] + 150, n), rng.uniform(lo[1] - 150, hi[1] + 150, n),
+                             np.full(n, lo[2] - 20.0)])
+    scene = Recording(rec.config, np.vstack([rec.points, rec.config.to_scanner(table)]), source="scene/rec0")
+    d = diagnose(part, scanner, [scene], terms=(), scale=0.2)
+    assert d.comparison[0]["off_part"] > 0.5 and d.settings["points_kept"] == 1.0
+    assert d.comparison[0]["registration_correction_mm"] < 0.2 and len(d.comparison[0]["registration_T"]) == 4
+    with pytest.raises(RecordingError, match="do not overlap"):
+        diagnose(part, scanner, [Recording(rec.config, rec.config.to_scanner(table), source="table/rec0")],
+                 terms=(), scale=0.2)
 
 
 def test_located_regions_name_the_mismatching_face(stair):
@@ -193,6 +231,7 @@ def test_small_case_finds_the_hidden_effect(stair, effect, rivals):
     d = diagnose(part, scanner, _recordings(stair, effect, n=3, scale=0.25), terms=(effect,) + rivals,
                  refine_evals=0, scale=0.25)
     assert d.effect == effect, d.reason
+    assert "unexplained" not in d.fit, d.reason        # one effect, and its fit explains it
 
 
 @pytest.mark.slow
@@ -206,3 +245,24 @@ def test_every_effect_is_found_among_all_terms(stair, effect):
 
 def test_every_effect_has_a_small_case():
     assert sorted(e for e, _ in SMALL_CASES) == sorted(EFFECTS)
+
+
+@pytest.mark.slow
+def test_a_fit_that_leaves_much_of_the_mismatch_says_so(stair):
+    """Ambient light and a 1 mm pose error at once, the diagnosis asked about ambient light only:
+    it names ambient light and says that after its fit the mismatch is still many times the
+    noise, something else differing too."""
+    from vpp.simulation.terms import make_term
+
+    part, scanner, base = stair
+    configs = tilted_configs(part, base, 3, np.random.default_rng(8))
+    terms = [make_term({"type": "ambient_light", "lux": 40000.0}),
+             make_term({"type": "pose_error", "translation_mm": 1.0, "rotation_deg": 0.1})]
+    recs = []
+    for i, cfg in enumerate(configs):
+        rec = VirtualScanner(scanner, terms=terms, seed=900 + 7 * i, scale=0.25).scan(part, cfg).recording()
+        rec.images, rec.source = {}, f"two-effects/rec{i}"
+        recs.append(rec)
+    d = diagnose(part, scanner, recs, terms=("ambient_light",), refine_evals=0, scale=0.25)
+    assert d.effect == "ambient_light", d.reason
+    assert d.fit["unexplained"] > 0 and "something else differs too" in d.reason, d.reason

@@ -74,5 +74,9 @@ def test_label_a_simulated_recording(stair):
     assert reg.translation_mm < 0.05
     assert cov.sum() > 0.2 * vis.sum() and not (cov & ~vis).any()
     far = Recording(cfg, scan.points + [300.0, 0, 0])
-    with pytest.raises(RecordingError, match="do not overlap the part"):
+    with pytest.raises(RecordingError, match="do not overlap the part") as err:
         label_recording(stair, scanner, far)
+    assert "metres" not in str(err.value)
+    # the same points exported in metres: said so
+    with pytest.raises(RecordingError, match=r"do not overlap the part.*exported in metres\?"):
+        label_recording(stair, scanner, Recording(cfg, scan.points / 1000.0))

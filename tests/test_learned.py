@@ -261,6 +261,13 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "rec_3" in err and "cover none of the part's visible triangles" in err and "cannot see" in err, err
     assert not (tmp_path / "ds3").exists()
+    # a scan that acquired nothing (glossy metal at a bad exposure) is an outcome: labelled, all uncovered
+    shutil.rmtree(recs / "rec_3")
+    Recording(cfg, np.zeros((0, 3))).save(recs / "rec_9", images=False)
+    args[4] = str(tmp_path / "ds4")
+    assert main(["dataset"] + args) == 0
+    d = load_scan(tmp_path / "ds4" / "stair" / "scan_rec_9.npz")
+    assert len(d["labels"]) > 100 and not d["labels"].any()
 
 
 def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):

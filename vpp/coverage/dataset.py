@@ -94,7 +94,7 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
     vis, cov, reg = label_recording(part, scanner, rec, strict=strict)
     nominal = VirtualScanner(scanner, seed=seed, scale=scale).scan(part, config)
     nom_cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)
-    if strict and not cov[vis].any():
+    if strict and len(rec.points) and not cov[vis].any():
         # points near the part (the overlap check passed) yet on none of its visible triangles: where
         # the nominal simulation covers many, or where the points lie on faces this pose cannot see,
         # the recording is not of this part at this pose (a glossy part that gave only stray points

@@ -93,6 +93,19 @@ def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, re
     return vis, cov, reg
 
 
+def units_hint(points: np.ndarray, part: Part) -> str:
+    """"; …in metres?" when a cloud of points spans under a hundredth of the part (a recording
+    exported in metres, or in inches the other way), else ""."""
+    p = np.asarray(points, float).reshape(-1, 3)
+    if len(p) < 10:
+        return ""
+    span, size = float(np.linalg.norm(np.ptp(p, axis=0))), float(np.linalg.norm(np.ptp(part.vertices, axis=0)))
+    if 0 < span < 0.01 * size:
+        return (f"; its points span {span:.3g} mm where the part spans {size:.0f} mm: exported in metres? "
+                "(points.ply is in mm)")
+    return ""
+
+
 def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: str = "", distance=None,
                     max_points: int = 20000):
     """ICP of recorded points (part frame at the nominal pose) to the mesh: the registration, or
@@ -109,5 +122,6 @@ def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: st
         if not strict:
             return None
         raise RecordingError(f"{source}: the recorded points do not overlap the part "
-                             f"(only {reg.inliers:.1%} lie within 2 mm of its surface at the nominal pose)")
+                             f"(only {reg.inliers:.1%} lie within 2 mm of its surface at the nominal pose)"
+                             + units_hint(pts, part))
     return reg

@@ -55,6 +55,13 @@ REFINE_MAX = 3
 REFINE_MIN_GAIN = 0.1
 #: Recordings need at least this fraction of their points within 3 mm of the part after ICP.
 MIN_OVERLAP = 0.05
+#: ... or at least this many points on it, and this share, where the scene (table, clamps) takes most of the points
+MIN_OVERLAP_POINTS = 500
+MIN_OVERLAP_WITH_SCENE = 0.01
+#: a fit that leaves more than this many times the noise of the comparison is said to leave
+#: something unexplained (a single effect, fitted, leaves up to about 7× on a new user's part; two
+#: effects at once with one fitted 22×, recordings of another part 49×)
+RESIDUAL_NOTE = 10.0
 NOISE_SEED_OFFSET = 500_000
 #: Terms screened only when the cheap evidence shows a sign of them: fixtures always put points
 #: off the part (their tops, the table) where the cameras see them.
@@ -99,18 +106,26 @@ class Diagnosis:
 
 def load_recordings(folder: str | Path) -> list[Recording]:
     """The recordings in ``folder``: the folder itself when it is one (it holds config.json), else
-    every sub-folder holding a config.json or a points.ply, in name order."""
+    every sub-folder holding a config.json or a points.ply, in name order. A recording with no
+    point (a glossy part the scanner acquired nothing of) is one: an outcome, not a broken file."""
     folder = Path(folder)
     if not folder.is_dir():
         raise RecordingError(f"{folder}: not a folder of recordings (no such directory)")
     if (folder / "config.json").is_file():
-        return [Recording.load(folder)]
+        return [Recording.load(folder, allow_empty=True)]
     subs = sorted(p for p in folder.iterdir()
                   if p.is_dir() and ((p / "config.json").is_file() or (p / "points.ply").is_file()))
+    # recording folders one level deeper are not read: say so, rather than use fewer recordings
+    deeper = sorted(p.name for p in folder.iterdir() if p.is_dir() and p not in subs
+                    and any(q.is_dir() and (q / "config.json").is_file() for q in p.iterdir()))
+    if deeper:
+        raise RecordingError(f"{folder}: {', '.join(deeper)} {'holds' if len(deeper) == 1 else 'hold'} recording "
+                             "folders of its own, which are not read: give that folder, or put every recording "
+                             "folder directly in this one")
     if not subs:
         raise RecordingError(f"{folder}: no recording folders in it (expected sub-folders with "
                              "config.json and points.ply)")
-    return [Recording.load(p) for p in subs]
+    return [Recording.load(p, allow_empty=True) for p in subs]
 
 
 def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) -> None:
@@ -123,16 +138,19 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
         T = getattr(rec.config, "T_part_scanner", None)
         if T is None or np.shape(T) != (4, 4) or not np.isfinite(np.asarray(T, float)).all():
             raise RecordingError(f"{src}: config.json has no usable pose 'T_part_scanner' (4x4 rigid transform)")
-        pts = np.asarray(rec.points, float)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-            raise RecordingError(f"{src}: points.ply holds no points (expected N x 3 coordinates, got "
-                                 f"shape {pts.shape})")
+        pts = np.asarray(rec.points, float).reshape(-1, 3) if np.size(rec.points) == 0 else np.asarray(rec.points, float)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise RecordingError(f"{src}: points.ply holds no N x 3 coordinates (got shape {pts.shape})")
         if not np.isfinite(pts).all():
             raise RecordingError(f"{src}: points.ply has NaN or infinite coordinates")
         try:   # the exposure in the scanner's range, the part in its measurement volume
             VirtualScanner(scanner).check(part, rec.config)
         except ConfigError as exc:
             raise RecordingError(f"{src}: {exc}") from None
+    if not any(len(r.points) for r in recordings):
+        n = len(recordings)
+        raise RecordingError(f"{recordings[0].source}: no recorded point in {'it' if n == 1 else f'any of the {n} recordings'}"
+                             ": nothing to compare")
 
 
 def match_density(part: Part, scanner: Scanner, recordings: list[Recording], scale: float, seed: int = 0,
@@ -149,8 +167,14 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
 
     # the nominal count from scans at half the scale, 4× (points go as the square of the
     # resolution; a quarter of the cost, and the rounding to a power of 4 absorbs the difference)
+    from vpp.diagnosis.compare import OFF_PART_MM
+    from vpp.simulation.geometry import MeshDistance
+
     vs = VirtualScanner(scanner, seed=seed, scale=0.5 * scale)
-    n_rec = sum(len(r.points) for r in recordings)
+    # only the points on the part count (a real scanner's also fall on the table and the clamps,
+    # which the nominal simulation has none of): within OFF_PART_MM of it at the nominal pose
+    near = MeshDistance(part.vertices, part.triangles)
+    n_rec = sum(int(np.count_nonzero(near.nearest(r.points_in_part(), OFF_PART_MM)[1] >= 0)) for r in recordings)
     n_nom = 4 * sum(len(vs.scan(part, r.config).points) for r in recordings)
     ratio = n_rec / max(n_nom, 1)
     k = int(np.floor(np.log(max(ratio, 1e-9)) / np.log(4.0) + 0.5)) if ratio >= 2.0 else 0
@@ -162,7 +186,8 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
     rng = np.random.default_rng([seed, 11])
     out = []
     for r in recordings:
-        idx = np.sort(rng.choice(len(r.points), max(1, int(round(keep * len(r.points)))), replace=False))
+        idx = np.sort(rng.choice(len(r.points), min(len(r.points), max(1, int(round(keep * len(r.points))))),
+                                 replace=False))
         out.append(Recording(r.config, r.points[idx], None if r.intensity is None else r.intensity[idx],
                              r.images, r.meta, r.source))
     return out, keep
@@ -206,9 +231,17 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     for i, rec in enumerate(recordings):
         obs = comparator.observe(rec.config, rec.points, register=True, seed=i, intensity=rec.intensity)
         on_part = obs.fraction(~obs.off_part)
-        if obs.registration is not None and obs.registration.inliers < MIN_OVERLAP or on_part < MIN_OVERLAP:
+        n_on = int(np.count_nonzero(~obs.off_part))
+        # a share of the points, or enough of them: a scan that sees much of the table and its
+        # clamps puts a small share of its points on the part, and is a recording of it
+        if len(rec.points) and (obs.registration is not None and obs.registration.inliers < MIN_OVERLAP
+                                or on_part < MIN_OVERLAP) \
+                and (n_on < MIN_OVERLAP_POINTS or on_part < MIN_OVERLAP_WITH_SCENE):
+            from vpp.coverage.label import units_hint
+
             raise RecordingError(f"{rec.source}: the recorded points do not overlap the part (only "
-                                 f"{on_part:.1%} lie within 3 mm of its surface after registration)")
+                                 f"{on_part:.1%}, {n_on} points, lie within 3 mm of its surface after registration)"
+                                 + units_hint(rec.points, part))
         recs.append(obs)
     sim = Simulator(part, scanner, comparator, configs, recs, seed=seed, scale=scale, progress=say)
     say("simulating the nominal scans and their noise")
@@ -260,13 +293,14 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     if not significant:
         effect = "none"
         reason = (f"no mismatch beyond the noise of the comparison (discrepancy {np.mean(nominal):.2f}, "
-                  f"noise {noise_level:.2f}, needs {noise_level + threshold:.2f}); no term fitted")
+                  f"noise {noise_level:.2f}; a mismatch above {noise_level + threshold:.2f} would count); no term fitted")
     elif best is None:
         effect = "none"
         reason = "no candidate terms were given: compared and located only"
     elif best.score >= need:
         effect = best.term
-        reason = (f"{effect} gains {best.score:.2f} in held-out discrepancy (needs {need:.2f}: noise "
+        scored = "held-out discrepancy" if len(recs) > 1 else "discrepancy (one recording: fitted and scored on it, no held-out check)"
+        reason = (f"{effect} gains {best.score:.2f} in {scored} (needs {need:.2f}: noise "
                   f"{noise_level:.2f}, mismatch {np.mean(nominal):.2f})")
     else:
         effect = "none"
@@ -276,11 +310,28 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
 
     # 4. model and show -----------------------------------------------------------------------
     fit = fit_report(sim, results[effect] if effect != "none" else None, before, noise_level)
+    if effect != "none":
+        left_over = float(fit["after"]["discrepancy"])
+        if left_over > RESIDUAL_NOTE * noise_level:
+            # the fit explains part of the mismatch only: say what is left, and what it may be
+            others = [k for k in order[1:] if results[k].score >= need]
+            fit["unexplained"] = round(left_over - noise_level, 4)
+            reason += (f"; after its fit the mismatch is still {left_over:.2f}, {left_over / noise_level:.0f}× the "
+                       f"noise ({fit['mismatch_removed']:.0%} of it removed): something else differs too"
+                       + (f" ({', '.join(others)} also explain{'s' if len(others) == 1 else ''} part of it)"
+                          if others else "")
+                       + ", or the recordings are not of this part or not at the poses their configs say")
+            say(f"note: the fit of {effect} leaves {left_over:.2f} ({left_over / noise_level:.0f}× the noise)")
     ranking = [ranking_entry(part, sim, results[k], hints) for k in order]
     diag = Diagnosis(
         effect=effect, ranking=ranking, located=[r.to_dict(part) for r in regions], fit=fit,
-        comparison=[{"recording": rec.source, **_rounded(b), "noise": _rounded(n)}
-                    for rec, b, n in zip(recordings, before, noise)],
+        comparison=[{"recording": rec.source, **_rounded(b), "noise": _rounded(n),
+                     # the registration of the recording to the part (ICP from its config's pose): what
+                     # a pose error moved it by
+                     "registration_correction_mm": round(float(o.correction_mm), 4),
+                     "registration_T": (np.asarray(o.registration.T).round(6).tolist()
+                                        if o.registration is not None else None)}
+                    for rec, b, n, o in zip(recordings, before, noise, recs)],
         evidence=hints,
         noise={"discrepancy": noise_level, "mismatch_area_mm2": noise_area, "threshold": need,
                "excess": excess},
@@ -295,7 +346,7 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     if out_dir is not None:
         from vpp.diagnosis.report import write_json, write_outputs
 
-        say(f"writing {out_dir}")
+        say("writing diagnosis.json, report.html and the pictures")
         write_outputs(diag, part, scanner, recordings, sim, recs, noms, results, Path(out_dir))
         write_json(diag, Path(out_dir))
     return diag

@@ -51,7 +51,7 @@ def write_outputs(diag, part, scanner, recordings, sim, recs, noms, results, out
     for i in range(min(len(recs), MAX_PICTURES)):
         name = f"mismatch_before_{i}.png"
         picture_from_scanner(part, scanner, recordings[i].config, mismatch_colours(recs[i], noms[i]),
-                             out / name, title=f"recording {i}: nominal simulation", legend=legend)
+                             out / name, title=f"{Path(recordings[i].source).name}: nominal simulation", legend=legend)
         pictures[f"before_{i}"] = name
         if diag.effect != "none":
             res = results[diag.effect]
@@ -61,7 +61,8 @@ def write_outputs(diag, part, scanner, recordings, sim, recs, noms, results, out
                                                               spec.register, draw=spec.draw(fold["values"]))
             name = f"mismatch_after_{i}.png"
             picture_from_scanner(part, scanner, recordings[i].config, mismatch_colours(recs[i], after),
-                                 out / name, title=f"recording {i}: {diag.effect} fitted on the others",
+                                 out / name, title=f"{Path(recordings[i].source).name}: {diag.effect} fitted "
+                                                   + ("on the others" if len(recs) > 1 else "on it"),
                                  legend=legend)
             pictures[f"after_{i}"] = name
     diag.pictures = pictures
@@ -118,11 +119,19 @@ def render_html(diag, out: Path) -> str:
              f"<p>{html.escape(diag.reason)}</p>"]
     fit = d["fit"]
     if "before" in fit:
-        parts.append("<h2>Fit on held-out recordings</h2>")
+        one = len(d["settings"].get("recordings", [])) == 1
+        parts.append("<h2>Fit on one recording (fitted and scored on it: no held-out check)</h2>" if one
+                     else "<h2>Fit on held-out recordings</h2>")
         rows = [[k, _fmt(fit["before"][k]), _fmt(fit["after"][k])] for k in fit["before"]]
         parts.append(_table(rows, ["measure", "before (nominal)", "after (fitted)"]))
         parts.append(f"<p>Excess discrepancy removed: {fit['mismatch_removed']:.0%}; coverage mismatch "
-                     f"area removed: {fit['mismatch_area_removed']:.0%}.</p>")
+                     f"area removed: {fit['mismatch_area_removed']:.0%}"
+                     + (f"; left unexplained: {fit['unexplained']:.3g}" if "unexplained" in fit else "") + ".</p>")
+        parts.append("<p>Fβ, IoU and the mismatch area compare one scan with one simulation triangle by "
+                     "triangle. On glossy metal both are random where a face sits at the edge of saturation or of "
+                     "the specular lobe (two simulations of the same physics with other seeds differ there too), "
+                     "so they can fall while the discrepancy, which compares the statistics of coverage, point "
+                     "distances and counts, falls; a geometric term (pose error) moves points, not coverage.</p>")
     parts.append("<h2>Ranking (held-out gain in discrepancy)</h2>")
     parts.append(_table([[r["effect"], _fmt(r["score"]), r["stage"], _fmt(r["parameters"]),
                           ", ".join(f["name"] for f in r["faces"]), _fmt((r["hint"] or {}).get("strength", ""))]
@@ -135,7 +144,13 @@ def render_html(diag, out: Path) -> str:
                           ", ".join(f"{f['name']} ({f['area_mm2']:.1f} mm²)" for f in r["faces"][:4])]
                          for r in d["located"][:30]], ["kind", "area mm²", "share", "faces"]))
     parts.append("<h2>Pictures</h2>")
-    for key in sorted(diag.pictures):
+    n_rec = len(d["comparison"])
+    shown = len({k.split("_")[-1] for k in diag.pictures})
+    parts.append(f"<p>Each recording's visible triangles from its scanner pose: recorded against simulated "
+                 + ("coverage, before (left) and after the fit (right)" if diag.effect != "none"
+                    else "coverage (the nominal simulation)")
+                 + (f"; the first {shown} of the {n_rec} recordings" if shown < n_rec else "") + ".</p>")
+    for key in sorted(diag.pictures, key=lambda k: (int(k.split("_")[-1]), k != f"before_{k.split('_')[-1]}")):
         parts.append(_img(out / diag.pictures[key]))
     parts.append("<h2>Evidence (cheap signs, not used to decide)</h2>")
     parts.append(_table([[k, _fmt(v["strength"]), v["reason"]] for k, v in d["evidence"].items()],

@@ -59,7 +59,7 @@ class Recording:
             (folder / "simulation.json").write_text(json.dumps(self.meta, indent=2) + "\n")
 
     @classmethod
-    def load(cls, folder: str | Path, with_images: bool = False) -> "Recording":
+    def load(cls, folder: str | Path, with_images: bool = False, allow_empty: bool = False) -> "Recording":
         from vpp.simulation.plyio import read_points_ply
 
         folder = Path(folder)
@@ -78,7 +78,7 @@ class Recording:
             points, intensity = read_points_ply(ply)
         except ValueError as exc:
             raise RecordingError(f"{ply}: {exc}") from None
-        if len(points) == 0:
+        if len(points) == 0 and not allow_empty:   # (a scan that acquired nothing: ``allow_empty``)
             raise RecordingError(f"{ply}: the point cloud is empty")
         if not np.isfinite(points).all():
             raise RecordingError(f"{ply}: the point cloud has NaN or infinite coordinates")
