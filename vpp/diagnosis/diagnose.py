@@ -58,10 +58,14 @@ MIN_OVERLAP = 0.05
 #: ... or at least this many points on it, and this share, where the scene (table, clamps) takes most of the points
 MIN_OVERLAP_POINTS = 500
 MIN_OVERLAP_WITH_SCENE = 0.01
-#: a fit that leaves more than this many times the noise of the comparison is said to leave
-#: something unexplained (a single effect, fitted, leaves up to about 7× on a new user's part; two
-#: effects at once with one fitted 22×, recordings of another part 49×)
-RESIDUAL_NOTE = 10.0
+#: a fit that removes less than RESIDUAL_SHARE of the excess mismatch and leaves over
+#: RESIDUAL_NOTE times the comparison's noise, or that leaves over RESIDUAL_FAR times it, is said to
+#: leave something unexplained. Measured: one effect fitted removes 47–85 % of it and leaves up to
+#: 22× the noise (the tests' small cases, a new user's part); two effects with one of them fitted
+#: remove 31–36 % (22–29×); recordings of another part leave 49×.
+RESIDUAL_SHARE = 0.4
+RESIDUAL_NOTE = 5.0
+RESIDUAL_FAR = 30.0
 NOISE_SEED_OFFSET = 500_000
 #: Terms screened only when the cheap evidence shows a sign of them: fixtures always put points
 #: off the part (their tops, the table) where the cameras see them.
@@ -312,7 +316,8 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     fit = fit_report(sim, results[effect] if effect != "none" else None, before, noise_level)
     if effect != "none":
         left_over = float(fit["after"]["discrepancy"])
-        if left_over > RESIDUAL_NOTE * noise_level:
+        if (fit["mismatch_removed"] < RESIDUAL_SHARE and left_over > RESIDUAL_NOTE * noise_level) \
+                or left_over > RESIDUAL_FAR * noise_level:
             # the fit explains part of the mismatch only: say what is left, and what it may be
             others = [k for k in order[1:] if results[k].score >= need]
             fit["unexplained"] = round(left_over - noise_level, 4)

@@ -571,12 +571,14 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         short = {}
         for sp in specs:
             sim = sp["predicted"].get("simulated")
-            if sp["status"] == "ok" and sim:
-                short.update({f: (v, sp["required_coverage"]) for f, v in sim.items()
-                              if v + 1e-9 < sp["required_coverage"] and (f not in short or short[f][1] < sp["required_coverage"])})
+            if sp["status"] != "ok" or not sim:
+                continue
+            r = sp["required_coverage"]
+            short.update({f: (v, r) for f, v in sim.items() if v + 1e-9 < r and (f not in short or short[f][1] < r)})
         if short:
-            note = ("FOV-only: the simulation of these poses acquires less than required of " + ", ".join(
-                        f"face {f} ({v:.0%}, {r:.0%} required)" for f, (v, r) in sorted(short.items(), key=lambda x: int(x[0])))
+            listed = sorted(short.items(), key=lambda x: int(x[0]))
+            note = ("FOV-only: the simulation of these poses acquires less than required of "
+                    + ", ".join(f"face {f} ({v:.0%}, {r:.0%} required)" for f, (v, r) in listed)
                     + ": the scanner may not acquire what theoretical visibility promises; plan with "
                     "--coverage simulated or learned")
             say(f"warning: {note}")
