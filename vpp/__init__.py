@@ -38,39 +38,21 @@ def plan(part, roi, scanner=None, **options):
     from pathlib import Path
 
     from vpp.errors import RoiError
-    from vpp.planning.plan import file_hash
+    from vpp.planning.plan import check_options, file_hash
     from vpp.planning.plan import plan as _plan
     from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
     from vpp.planning.roi import Roi, load_roi, parse_roi
     from vpp.simulation.part import Part, load_part
     from vpp.simulation.scanner import Scanner
 
-    from numbers import Integral, Real
-
     # the options first, as the command checks its flags: a wrong one is refused before any work
-    def whole(name, low, value):
-        if isinstance(value, bool) or not isinstance(value, Integral):
-            raise TypeError(f"{name}: expected a whole number, got {value!r}")
-        if value < low:
-            raise ValueError(f"{name} must be ≥ {low}, got {value}")
-
-    for name, low in (("max_poses", 1), ("redundancy", 1), ("exposures_per_pose", 1), ("workers", 1),
-                      ("setups", 1), ("robust", 0), ("shortlist", 1), ("holdout", 0), ("seed", 0)):
-        if options.get(name) is not None:
-            whole(name, low, options[name])
-    scale = options.get("scale")
-    if scale is not None and (isinstance(scale, bool) or not isinstance(scale, Real) or not 0 < scale <= 1):
-        raise ValueError(f"scale must be a number in (0, 1], got {scale!r}")
-    margin = options.get("robust_margin")
-    if margin is not None and (not isinstance(margin, Real) or not 0 <= margin < 1):
-        raise ValueError(f"robust_margin must be in [0, 1), got {margin!r}")
+    check_options(options)
     # the command's --exposures and --cap-views, as keywords
     candidate_options = dict(options.pop("candidate_options", None) or {})
     if options.get("exposures") is not None:
         candidate_options["exposures_us"] = tuple(sorted({float(e) for e in options.pop("exposures")}))
     options.pop("exposures", None)
     if options.get("cap_views") is not None:
-        whole("cap_views", 1, options["cap_views"])
         candidate_options["n_cap"] = int(options.pop("cap_views"))
     options.pop("cap_views", None)
     if candidate_options:

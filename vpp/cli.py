@@ -208,23 +208,10 @@ def cmd_plan(args) -> int:
 
     say = _progress(args.quiet)
     # the options first: a wrong one is refused before any work
-    if args.max_poses is not None and args.max_poses < 1:
-        raise ConfigError(f"--max-poses must be ≥ 1, got {args.max_poses}")
-    if args.redundancy < 1:
-        raise ConfigError(f"--redundancy must be ≥ 1, got {args.redundancy}")
-    if args.robust < 0 or args.shortlist < 1:
-        raise ConfigError(f"--robust must be ≥ 0 and --shortlist ≥ 1, got {args.robust} and {args.shortlist}")
-    if not 0.0 <= args.robust_margin < 1.0 or args.holdout < 0:
-        raise ConfigError(f"--robust-margin must be in [0, 1) and --holdout ≥ 0, got {args.robust_margin} "
-                          f"and {args.holdout}")
-    if args.exposures_per_pose < 1:
-        raise ConfigError(f"--exposures-per-pose must be ≥ 1, got {args.exposures_per_pose}")
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be ≥ 1, got {args.workers}")
-    if not 0 < args.scale <= 1:
-        raise ConfigError(f"--scale must be in (0, 1], got {args.scale:g}")
-    if args.setups < 1:
-        raise ConfigError(f"--setups must be ≥ 1, got {args.setups}")
+    from vpp.planning.plan import OPTION_MINIMA, check_options
+
+    check_options({k: getattr(args, k) for k in (*OPTION_MINIMA, "scale", "robust_margin")},
+                  name=lambda k: "--" + k.replace("_", "-"), error=ConfigError)
     if (args.setups > 1 or args.part_up == "auto") and args.no_robot:
         raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
                           "it): drop --no-robot")
@@ -250,8 +237,6 @@ def cmd_plan(args) -> int:
     if args.exposures is not None:
         candidate_options["exposures_us"] = tuple(sorted(set(float(e) for e in args.exposures)))
     if args.cap_views is not None:
-        if args.cap_views < 1:
-            raise ConfigError(f"--cap-views must be ≥ 1, got {args.cap_views}")
         candidate_options["n_cap"] = int(args.cap_views)
     candidate_options = candidate_options or None
     from vpp.simulation.terms import load_terms

@@ -590,6 +590,38 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
 
 
+#: plan()'s whole-number options (and ``setups``, ``cap_views`` of the command and the library)
+#: with the least value each may take
+OPTION_MINIMA = {"max_poses": 1, "redundancy": 1, "exposures_per_pose": 1, "workers": 1, "setups": 1, "robust": 0,
+                 "shortlist": 1, "holdout": 0, "cap_views": 1, "seed": 0}
+
+
+def check_options(values: dict, name: Callable[[str], str] = str, error: type = ValueError) -> None:
+    """Refuse the plan options in ``values`` that no plan can use, before any work: each whole
+    number of :data:`OPTION_MINIMA` at least its minimum, ``scale`` in (0, 1],
+    ``robust_margin`` in [0, 1). ``name`` spells an option in the message (the command: its
+    flag); ``error`` is raised (TypeError for a value that is not a number)."""
+    from numbers import Integral, Real
+
+    for key, low in OPTION_MINIMA.items():
+        v = values.get(key)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, Integral):
+            raise TypeError(f"{name(key)}: expected a whole number, got {v!r}")
+        if v < low:
+            raise error(f"{name(key)} must be ≥ {low}, got {v}")
+    for key, ok, what in (("scale", lambda x: 0 < x <= 1, "in (0, 1]"),
+                          ("robust_margin", lambda x: 0 <= x < 1, "in [0, 1)")):
+        v = values.get(key)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, Real):
+            raise TypeError(f"{name(key)}: expected a number {what}, got {v!r}")
+        if not ok(v):
+            raise error(f"{name(key)} must be {what}, got {v:g}")
+
+
 def placed(part: Part, robot):
     """The part in the frame it is planned in, and the robot for it: a part placed turned
     (``robot.T_base_part`` with a rotation: laid on another face, or yawed) is planned in its

@@ -56,16 +56,15 @@ TIP_DEG = 5.0
 
 
 def centre_of_mass(part: Part) -> np.ndarray:
-    """(3,) the centre of mass of the solid the closed mesh bounds (uniform density: the signed
-    tetrahedra from the origin to each triangle); the area-weighted centre of the surface where
-    the mesh encloses no volume."""
-    c = part.corners
-    vol = np.einsum("ij,ij->i", c[:, 0], np.cross(c[:, 1], c[:, 2])) / 6.0
-    total = vol.sum()
+    """(3,) the centre of mass of the solid the closed mesh bounds, of uniform density (trimesh's
+    mass properties); the area-weighted centre of the surface where the mesh encloses no volume."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(part.vertices, part.triangles, process=False)
     size = float(np.ptp(part.vertices, axis=0).max()) if len(part.vertices) else 0.0
-    if abs(total) <= 1e-9 * max(size, 1e-9) ** 3:
+    if abs(mesh.volume) <= 1e-9 * max(size, 1e-9) ** 3:
         return (part.areas @ part.barycentres) / max(part.areas.sum(), 1e-300)
-    return (vol @ c.sum(axis=1) / 4.0) / total
+    return np.asarray(mesh.center_mass, float)
 
 
 def tipping_angle(part: Part, up: str, centre: np.ndarray | None = None) -> float:
@@ -159,9 +158,10 @@ def plan_setups(part: Part, roi, scanner: Scanner | None = None, robot: Robot | 
     tips = {up: tipping_angle(part, up, centre) for up in AXES}
     falls = [up for up in AXES if tips[up] < TIP_DEG]
     if falls:
-        say("placements left out: the part does not rest by itself with " + ", ".join(
-            f"{up} up ({'its centre of mass is outside its support' if tips[up] < 0 else 'on a line or a point' if tips[up] == 0 else f'tips over at {tips[up]:.1f}°'})"
-            for up in falls))
+        why = {up: ("its centre of mass is outside its support" if tips[up] < 0 else
+                    "on a line or a point" if tips[up] == 0 else f"tips over at {tips[up]:.1f}°") for up in falls}
+        say("placements left out: the part does not rest by itself with "
+            + ", ".join(f"{up} up ({why[up]})" for up in falls))
     free = {(up, turn): resting_placement(part, first, up, yaw + turn) for up in AXES for turn in TURNS_DEG
             if up not in falls}
     if choose_first:
