@@ -158,7 +158,7 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
 
 
 def match_density(part: Part, scanner: Scanner, recordings: list[Recording], scale: float, seed: int = 0,
-                  say: Callable[[str], None] = lambda m: None) -> tuple[list[Recording], float]:
+                  say: Callable[[str], None] = lambda m: None, nearest=None) -> tuple[list[Recording], float]:
     """The recordings thinned to the point density of the simulations at ``scale``, and the
     fraction of points kept (1: as they are). A camera of finer resolution than the simulation's
     (a real scanner at full resolution, ``vpp simulate`` at its default scale 1 against the
@@ -171,13 +171,13 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
 
     # the nominal count from scans at half the scale, 4× (points go as the square of the
     # resolution; a quarter of the cost, and the rounding to a power of 4 absorbs the difference)
-    from vpp.diagnosis.compare import OFF_PART_MM
-    from vpp.simulation.geometry import MeshDistance
+    from vpp.diagnosis.compare import OFF_PART_MM, NearestTriangles
 
     vs = VirtualScanner(scanner, seed=seed, scale=0.5 * scale)
     # only the points on the part count (a real scanner's also fall on the table and the clamps,
     # which the nominal simulation has none of): within OFF_PART_MM of it at the nominal pose
-    near = MeshDistance(part.vertices, part.triangles)
+    # (``nearest``: the comparison's NearestTriangles of the part, to reuse)
+    near = nearest or NearestTriangles(part.vertices, part.triangles)
     n_rec = sum(int(np.count_nonzero(near.nearest(r.points_in_part(), OFF_PART_MM)[1] >= 0)) for r in recordings)
     n_nom = 4 * sum(len(vs.scan(part, r.config).points) for r in recordings)
     ratio = n_rec / max(n_nom, 1)
@@ -224,9 +224,9 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
     recordings = list(recordings)
     check_recordings(part, scanner, recordings)
     kept = 1.0
-    if thin:
-        recordings, kept = match_density(part, scanner, recordings, scale, seed, say)
     comparator = Comparator(part, scanner)
+    if thin:
+        recordings, kept = match_density(part, scanner, recordings, scale, seed, say, comparator.nearest)
     configs = [r.config for r in recordings]
 
     # 1. compare ------------------------------------------------------------------------------
