@@ -297,7 +297,7 @@ def cmd_plan(args) -> int:
         unseen = result.solver.get("unreachable_faces", {})
         hidden = [f for f, v in unseen.items() if v["visible"] + 1e-9 < v["required"]]
         if args.setups == 1 and robot is not None and hidden:
-            shown = hidden if len(hidden) <= 8 else hidden[:8]
+            shown = hidden[:8]
             hint = ("; the reachable poses of this placement see less of face"
                     + ("s " if len(hidden) > 1 else " ")
                     + ", ".join(f"{f} ({unseen[f]['visible']:.0%} of it, {unseen[f]['required']:.0%} required)"
