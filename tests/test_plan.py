@@ -230,6 +230,10 @@ def test_library_call(box, tmp_path):
     # no robot when asked (None or False), and the roi.json content as a dict
     free = vpp.plan(box, json.loads(roi.read_text()), coverage="fov", candidate_options=OPTS, seed=3, robot=False)
     assert free.ok and all("joints_deg" not in q for q in free.to_dict()["poses"])
+    # the inputs carry the command's keys (null where not given), a dict ROI its content's hash
+    assert set(free.inputs) >= {"part", "roi", "scanner", "model", "terms", "seed"}
+    assert free.inputs["roi"].startswith("sha256:") and free.inputs["scanner"] is None
+    assert repr(free).startswith(f"Plan({free.robot_poses} robot poses") and "1 ok" in repr(free) and len(repr(free)) < 200
     with pytest.raises(TypeError, match="robot"):
         vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, robot="ur5e")
     # the command's --exposures and --cap-views as keywords

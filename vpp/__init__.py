@@ -92,6 +92,11 @@ def plan(part, roi, scanner=None, **options):
         inputs["roi"] = file_hash(roi)
         roi = load_roi(roi, part)
     elif isinstance(roi, dict):
+        import hashlib
+        import json
+
+        # the content's hash, as a file's would be recorded
+        inputs["roi"] = "sha256:" + hashlib.sha256(json.dumps(roi, sort_keys=True).encode()).hexdigest()
         roi = parse_roi(roi, part)
     elif not isinstance(roi, Roi):
         raise RoiError(f"roi: expected a Roi, a roi.json path or its content as a dict, got {type(roi).__name__}")
@@ -113,7 +118,9 @@ def plan(part, roi, scanner=None, **options):
         if model is not None:
             inputs["model"] = file_hash(model)
         options["predictor"] = load_predictor(model)
-    options["inputs"] = {**inputs, **(options.get("inputs") or {})}
+    # the keys `vpp plan` writes, null where not given
+    options["inputs"] = {**dict.fromkeys(("part", "roi", "scanner", "model", "terms")), **inputs,
+                         **(options.get("inputs") or {})}
     setups = int(options.pop("setups", 1))
     if setups > 1 and robot is None:
         raise ValueError("setups > 1 needs the robot cell (the part is placed on the table in it): "

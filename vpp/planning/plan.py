@@ -100,6 +100,14 @@ class Plan:
     candidates: int = 0
     setup_plans: list["Plan"] = field(default_factory=list)  # a plan over setups: each setup's own
 
+    def __repr__(self) -> str:
+        from collections import Counter
+
+        counts = Counter(s["status"] for s in self.specs)
+        setups = f" in {len(self.setup_plans)} setups" if self.setup_plans else ""
+        return (f"Plan({self.robot_poses} robot poses{setups}, {len(self.poses)} scans, coverage "
+                f"{self.coverage_model!r}; specs: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) + ")")
+
     @property
     def ok(self) -> bool:
         return all(s["status"] == "ok" for s in self.specs)
