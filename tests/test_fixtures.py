@@ -80,6 +80,33 @@ def test_fitted_layout_reports_only_the_clamps_it_has():
     from vpp.diagnosis.explain import FIT_SPECS
 
     spec = FIT_SPECS["unmodelled_geometry"]
-    one = spec.report((1.0, 16.7, 2.0, 0.26, 0.0, 0.0, 0.0))
-    assert one == {"clamp_count": 1, "clamp_height_mm": 16.7, "clamp_start_side": 2, "clamp_at_1": 0.26}
-    assert set(spec.report((3.0, 16.7, 2.0, 0.26, 0.5, 0.7, 0.0))) >= {"clamp_at_2", "clamp_at_3"}
+    one = spec.report((1.0, 16.7, 2.0, 0.26, 0.0, 0.0, 0.0, 4.0))
+    assert one == {"clamp_count": 1, "clamp_height_mm": 16.7, "clamp_start_side": 2, "clamp_at_1": 0.26,
+                   "table_material": 4}
+    assert set(spec.report((3.0, 16.7, 2.0, 0.26, 0.5, 0.7, 0.0, 0.0))) >= {"clamp_at_2", "clamp_at_3"}
+
+
+@pytest.mark.parametrize("table_points, material", [(60, 4), (3000, 0)])
+def test_a_table_that_returns_many_points_is_a_bright_one(table_points, material):
+    """The layouts' table: the default anodised-black one where few off-part points lie on the
+    table's plane, matte white (preset 0) where many do; the clamps are matched with the other
+    points either way."""
+    from types import SimpleNamespace
+
+    from scenes import box_mesh, looking_down, make_part
+    from vpp.diagnosis.explain import FIT_SPECS
+    from vpp.diagnosis.fixtures import layout_candidates
+    from vpp.simulation.scanner import Scanner
+
+    truth = UnmodelledGeometry(clamp_count=2, clamp_height_mm=18, clamp_start_side=0, clamp_at_1=0.5, clamp_at_2=0.5)
+    rng = np.random.default_rng(1)
+    clamps = _top_points(truth, rng)
+    table = np.column_stack([rng.uniform(-90, 90, table_points), rng.uniform(-60, 60, table_points),
+                             np.full(table_points, -0.01)])
+    pts = np.concatenate([clamps, table])
+    sim = SimpleNamespace(recorded=[SimpleNamespace(points=pts, off_part=np.ones(len(pts), bool))],
+                          part=make_part([box_mesh(LO, HI)]), configs=[looking_down(240.0)], scanner=Scanner.preset())
+    spec = FIT_SPECS["unmodelled_geometry"]
+    found = layout_candidates(sim, spec)
+    assert found and all(spec.report(v)["table_material"] == material for v in found)
+    assert spec.report(found[0])["clamp_count"] == 2

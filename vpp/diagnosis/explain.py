@@ -207,14 +207,15 @@ FIT_SPECS: dict[str, FitSpec] = {s.term: s for s in (
             (FitParam("clamp_count", ("clamp_count",), 1.0, 4.0, integer=True),
              FitParam("clamp_height_mm", ("clamp_height_mm",), 5.0, 60.0),
              FitParam("clamp_start_side", ("clamp_start_side",), 0.0, 3.0, integer=True),
-             *(FitParam(f"clamp_at_{k}", (f"clamp_at_{k}",), 0.0, 1.0) for k in range(1, 5))),
+             *(FitParam(f"clamp_at_{k}", (f"clamp_at_{k}",), 0.0, 1.0) for k in range(1, 5)),
+             FitParam("table_material", ("table_material",), 0.0, 4.0, integer=True)),
             (),
             {"table": 1.0},
             why="a table under the part and clamps beside it, where the recorded points off the part "
-                "show them (vpp.diagnosis.fixtures measures the layout); the clamp height and places "
-                "are then fitted",
+                "show them (vpp.diagnosis.fixtures measures the layout, and a bright table by its "
+                "points); the clamp height and places are then fitted",
             candidates=lambda sim, spec: layout_candidates(sim, spec), always_on=True,
-            relevant=lambda values, k: k < 3 or k - 3 < round(values[0])),
+            relevant=lambda values, k: k < 3 or k == 7 or k - 3 < round(values[0])),
     FitSpec("material_mismatch",
             (FitParam("roughness_scale", ("roughness_scale",), 0.4, 2.5, log=True),
              FitParam("base_color_scale", ("base_color_scale",), 0.3, 2.0, log=True)),

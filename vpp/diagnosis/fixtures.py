@@ -25,8 +25,10 @@ The :data:`KEEP` layouts with the fewest clamps, best match first, that explain 
 :data:`MIN_RECALL` of the off-part points become the term's screening points; the fitted
 re-simulation then decides as for every other term. (Precision is only a ranking: a glossy
 clamp's walls and the parts of its top that the part shadows return no points, and the match
-does not trace occlusion.) The table is left out of the match (the default anodised-black table
-returns almost no points).
+does not trace occlusion.) The points on the table's plane are left out of the match: the
+default anodised-black table returns almost none, and where they are many
+(:data:`MIN_TABLE_POINTS`, :data:`TABLE_SHARE`) the table is a bright one, and the layouts have it
+matte white (``table_material`` 0).
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ KEEP = 4
 MIN_RECALL = 0.5
 #: Fewer recorded off-part points than this: nothing for fixtures to explain.
 MIN_POINTS = 20
+#: Off-part points on the table's plane that make it a bright table (matte white, preset 0):
+#: at least this many, and this share of the off-part points.
+MIN_TABLE_POINTS = 100
+TABLE_SHARE = 0.3
+BRIGHT_TABLE = 0
 MAX_POINTS = 3000
 SAMPLES = 600
 HEIGHT_RANGE_MM = (5.0, 60.0)
@@ -161,6 +168,14 @@ def layout_candidates(sim, spec, keep: int = KEEP) -> list[tuple]:
     term_defaults = make_term({"type": spec.term}, "<diagnosis>").params
     defaults = {**term_defaults, **spec.fixed}
     lo, hi = part_box(sim.part)
+    # the points on the table's plane are the table: many of them, a bright table (the default
+    # anodised-black one returns almost none); the clamps are matched with the others
+    on_table = pts[:, 2] <= lo[2] - defaults["table_gap_mm"] + ABOVE_TABLE_MM
+    table_material = (BRIGHT_TABLE if np.count_nonzero(on_table) >= max(MIN_TABLE_POINTS, TABLE_SHARE * len(pts))
+                      else defaults["table_material"])
+    pts = pts[~on_table]
+    if len(pts) < MIN_POINTS:
+        return []
     tree = cKDTree(pts)
     scored = []
     for layout in layouts(measure_sides(pts, lo, hi, defaults)):
@@ -173,6 +188,7 @@ def layout_candidates(sim, spec, keep: int = KEEP) -> list[tuple]:
         for key in [k for k, v in layout.items() if v is None]:  # unmeasured clamps, one at a time
             layout[key] = max(PLACES, key=lambda at: score({**layout, key: float(at)})[1])
         recall, f1 = score(layout)
+        layout["table_material"] = float(table_material)
         if recall >= MIN_RECALL:
             scored.append((layout["clamp_count"], -f1, spec.values_of(layout)))
     scored.sort(key=lambda s: s[:2])
