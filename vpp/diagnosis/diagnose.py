@@ -310,6 +310,9 @@ def diagnose(part: Part, scanner: Scanner, recordings: list[Recording], out_dir:
         effect = "none"
         reason = (f"mismatch {np.mean(nominal):.2f} above the noise {noise_level:.2f}, but no term explains "
                   f"it on held-out recordings (best: {best.term}, gain {best.score:.2f} < {need:.2f})")
+        if np.mean(nominal) > RESIDUAL_FAR * noise_level:
+            reason += (f"; a mismatch of {np.mean(nominal) / noise_level:.0f}× the noise that no physics term "
+                       "explains: are the recordings of this part, at the poses their configs say?")
     say(f"effect: {effect}")
 
     # 4. model and show -----------------------------------------------------------------------
