@@ -87,7 +87,9 @@ def test_library_call_with_setups(box, two_setups):
 
     roi, p = two_setups
     again = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, setups=3)
-    assert again.to_dict() == p.to_dict() | {"solver": again.solver}  # same inputs, same plan
+    # same inputs, same plan (the library's inputs add the command's keys, null where not given)
+    assert again.to_dict() == p.to_dict() | {"solver": again.solver, "inputs": again.inputs}
+    assert again.inputs == dict.fromkeys(("part", "roi", "scanner", "model", "terms")) | p.inputs
     assert [st["poses"] for st in again.solver["setups"]] == [st["poses"] for st in p.solver["setups"]]
 
 
