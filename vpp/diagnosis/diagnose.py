@@ -142,7 +142,9 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
         T = getattr(rec.config, "T_part_scanner", None)
         if T is None or np.shape(T) != (4, 4) or not np.isfinite(np.asarray(T, float)).all():
             raise RecordingError(f"{src}: config.json has no usable pose 'T_part_scanner' (4x4 rigid transform)")
-        pts = np.asarray(rec.points, float).reshape(-1, 3) if np.size(rec.points) == 0 else np.asarray(rec.points, float)
+        pts = np.asarray(rec.points, float)
+        if pts.size == 0:                  # a scan that acquired nothing, however its array was shaped
+            pts = pts.reshape(0, 3)
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise RecordingError(f"{src}: points.ply holds no N x 3 coordinates (got shape {pts.shape})")
         if not np.isfinite(pts).all():

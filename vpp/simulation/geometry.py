@@ -103,7 +103,6 @@ class PointBlocks:
 
     def __init__(self, points: np.ndarray, cell_mm: float | None = None, per_cell: int = 64):
         p = np.asarray(points, float).reshape(-1, 3)
-        self.n = len(p)
         if cell_mm is None:             # about ``per_cell`` points a cell on a surface
             lo, hi = (p.min(axis=0), p.max(axis=0)) if len(p) else (np.zeros(3), np.ones(3))
             ext = np.sort(np.maximum(hi - lo, 1e-9))
@@ -124,8 +123,9 @@ class PointBlocks:
         self.counts = np.diff(np.append(self.starts, len(p)))
         inverse = np.empty(len(p), np.int64)
         inverse[self.order] = np.repeat(np.arange(len(self.starts)), self.counts)
-        counts = self.counts
-        self.centres = np.column_stack([np.bincount(inverse, p[:, k], len(counts)) for k in range(3)]) / counts[:, None]
+        cells = len(self.starts)
+        self.centres = (np.column_stack([np.bincount(inverse, p[:, k], cells) for k in range(3)])
+                        / self.counts[:, None])
         d = np.linalg.norm(p - self.centres[inverse], axis=1)
         self.radii = np.maximum.reduceat(d[self.order], self.starts) * (1 + 1e-9) + 1e-9
 
