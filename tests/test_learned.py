@@ -50,6 +50,47 @@ def test_dataset_files_and_resume(tiny):
                       exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=1)
 
 
+def test_saturated_triangles_are_those_the_nominal_decoder_rejects():
+    """vpp predict's overexposure share: where some fringe pattern reaches the sensor's maximum at a
+    visible triangle's barycentre. The Pocket's top faces the scanner: nothing saturates at 100 µs,
+    most of the visible area at 1000 and 4000 µs, and the nominal simulation decodes almost none of
+    what is called saturated while it decodes most of the rest at 4000 µs (the walls)."""
+    from vpp.coverage.label import covered_triangles
+    from vpp.coverage.predict import prediction_summary, saturated_triangles
+    from vpp.coverage.visibility import visible
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+    from vpp.simulation.scanner import Scanner
+    from vpp.simulation.virtual import VirtualScanner
+
+    part = load_part(EXAMPLES / "pocket" / "part.step", edge_length=4.0)
+    scanner = Scanner.preset()
+    base = ScanConfig.load(EXAMPLES / "pocket" / "config.json")
+    vis = visible(part, scanner, base)
+    tri = np.flatnonzero(vis)
+    a = part.areas[tri]
+    for exposure, lo, hi in [(100.0, 0.0, 0.0), (1000.0, 0.6, 1.0), (4000.0, 0.6, 1.0)]:
+        config = ScanConfig(base.T_part_scanner, exposure)
+        sat = saturated_triangles(part, scanner, config, tri)
+        assert lo <= a[sat].sum() / a.sum() <= hi, exposure
+        if exposure == 100.0:
+            continue
+        nominal = VirtualScanner(scanner, scale=0.5).scan(part, config)
+        cov = covered_triangles(part, config.to_part(nominal.points), mask=vis)[tri]
+        assert a[sat & cov].sum() / a[sat].sum() < 0.05, exposure
+        if exposure == 4000.0:
+            assert a[~sat & cov].sum() / a[~sat].sum() > 0.8
+    # the note: only where much of the visible area saturates and the model calls it covered
+    full = np.zeros(part.n_triangles, bool)
+    full[tri] = sat
+    prob = vis.astype(float)
+    noted = prediction_summary(part, config, vis, prob, vis, full)
+    assert noted["saturated_share"] > 0.6 and noted["saturated_predicted_covered_share"] == 1.0
+    assert len(noted["notes"]) == 1 and "overexposes the cameras at 4000 µs" in noted["notes"][0]
+    quiet = prediction_summary(part, config, vis, prob * 0, vis & ~full, full)
+    assert quiet["saturated_predicted_covered_share"] == 0.0 and not quiet["notes"]
+
+
 def test_metrics_closed_form():
     m = metrics(np.array([1, 1, 0, 0, 1], bool), np.array([1, 0, 0, 1, 1], bool))
     p, r = 2 / 3, 2 / 3
@@ -84,6 +125,18 @@ def test_train_evaluate_predict(tiny, tmp_path, capsys):
     meta = load_checkpoint(model).meta
     t = meta["threshold"]
     assert 0.0 < t < 1.0 and not (cov & ~vis).any() and ((prob >= t) == cov).all()
+    # prediction.json: the covered share of the visible area, whole and per face, from the arrays
+    import trimesh
+
+    summary = json.loads((pred / "prediction.json").read_text())
+    mesh = trimesh.load(pred / "mesh.ply", process=False)
+    area, fid = mesh.area_faces, np.asarray(mesh.metadata["_ply_raw"]["face"]["data"]["face_id"]).ravel()
+    assert summary["predicted_covered_share"] == pytest.approx(area[cov].sum() / area[vis].sum(), abs=1e-4)
+    for f, face in summary["faces"].items():
+        m = vis & (fid == int(f))
+        assert face["predicted_covered_share"] == pytest.approx(area[m & cov].sum() / area[m].sum(), abs=1e-4)
+    assert sum(f["visible_area_mm2"] for f in summary["faces"].values()) == pytest.approx(area[vis].sum(), rel=1e-4)
+    assert (pred / "coverage.png").stat().st_size > 1000 and summary["threshold"] == t
     # the probability calibration on the validation scans, non-decreasing, in [0, 1]
     cal = meta["calibration"]
     assert cal["scans"] >= 1 and cal["triangles"] > 0 and len(cal["p"]) == len(cal["q"]) >= 1

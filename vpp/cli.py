@@ -457,7 +457,8 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from vpp.coverage.predict import _load, predict
+    from vpp.coverage.predict import _load, predict, prediction_summary, saturated_triangles
+    from vpp.simulation.picture import picture_from_scanner
     from vpp.outdir import staged_output
     from vpp.simulation.config import ScanConfig
 
@@ -470,12 +471,28 @@ def cmd_predict(args) -> int:
 
     VirtualScanner(scanner).check(part, config)      # the part in the measurement volume, as simulate asks
     vis, prob, cov = predict(part, scanner, config, ck, args.seed)
+    saturated = np.zeros(part.n_triangles, bool)
+    saturated[vis] = saturated_triangles(part, scanner, config, np.flatnonzero(vis), args.seed)
+    threshold = float(ck.meta.get("threshold", 0.5))
+    summary = prediction_summary(part, config, vis, prob, cov, saturated, str(args.model or "shipped"), threshold)
     with staged_output(args.out) as out:
         np.save(out / "visible.npy", vis)
         np.save(out / "covered.npy", cov)
         np.save(out / "probability.npy", prob.astype(np.float32))
         part.save_ply(out / "mesh.ply")
-    say(f"{cov.sum()} of {vis.sum()} visible triangles predicted covered; wrote {args.out}")
+        (out / "prediction.json").write_text(json.dumps(summary, indent=2) + "\n")
+        colors = np.select([cov[:, None], vis[:, None]], [np.array([0.20, 0.62, 0.85]), np.array([0.93, 0.55, 0.25])],
+                           np.array([0.72, 0.72, 0.74]))
+        picture_from_scanner(part, scanner, config, colors, out / "coverage.png",
+                             title=f"{part.name}: {summary['predicted_covered_share']:.1%} of the visible area "
+                                   f"predicted covered at {config.exposure_us:g} us ({summary['model']} model)",
+                             legend=[("predicted covered", (0.2, 0.62, 0.85)),
+                                     ("visible, predicted not covered", (0.93, 0.55, 0.25)),
+                                     ("not visible", (0.72, 0.72, 0.74))])
+    for note in summary["notes"]:
+        print(f"note: {note}", file=sys.stderr)
+    say(f"{cov.sum()} of {vis.sum()} visible triangles predicted covered "
+        f"({summary['predicted_covered_share']:.1%} of the visible area); wrote {args.out}")
     return 0
 
 

@@ -128,6 +128,59 @@ def predict_blocks(tri, geo, lights, checkpoint, n_triangles: int, nominal=None)
     return [(visible.copy(), prob[k], prob[k] >= threshold) for k in range(len(lights))]
 
 
+#: ``vpp predict`` notes the measured weakness of the shipped model where at least this share of the
+#: visible area saturates a camera in the nominal simulation and the model calls most of it covered.
+SATURATION_NOTE_SHARE = 0.10
+
+
+def saturated_triangles(part, scanner, config, triangles, seed: int = 0) -> np.ndarray:
+    """(N,) bool: where the nominal virtual scanner records some fringe pattern at the sensor's
+    maximum at the barycentre of ``triangles[n]``, in either camera, at the configured exposure: the
+    pixels the decoder rejects as overexposed (DESIGN "Decoding": no pattern at 255)."""
+    from vpp.coverage.features import LIGHT_NAMES, light_features
+
+    light = light_features(part, scanner, config, np.asarray(triangles), seed)
+    cols = [i for i, name in enumerate(LIGHT_NAMES) if name[:-2].endswith("_I")]
+    return (light[:, cols] >= scanner.sensor.max_dn).any(axis=1)
+
+
+def prediction_summary(part, config, visible, probability, covered, saturated=None, model: str = "",
+                       threshold: float = 0.5) -> dict:
+    """What ``vpp predict`` writes to prediction.json: the predicted covered share of the visible
+    area, per face too, and (``saturated``, (T,) bool over the part's triangles) how much of the
+    visible area overexposes the cameras in the nominal simulation, and how much of that the model
+    calls covered."""
+    area = part.areas
+    vis_area = float(area[visible].sum())
+    faces = {}
+    for f in np.unique(part.face_ids[visible]):
+        m = visible & (part.face_ids == f)
+        a = float(area[m].sum())
+        faces[str(int(f))] = {"visible_area_mm2": round(a, 3),
+                              "predicted_covered_share": round(float(area[m & covered].sum()) / a, 4),
+                              "mean_probability": round(float(probability[m].mean()), 4)}
+    out = {"model": model, "threshold": float(threshold), "exposure_us": float(config.exposure_us),
+           "visible_triangles": int(visible.sum()), "covered_triangles": int(covered.sum()),
+           "visible_area_mm2": round(vis_area, 3),
+           "predicted_covered_share": round(float(area[covered].sum()) / vis_area, 4) if vis_area else 0.0,
+           "faces": faces, "notes": []}
+    if saturated is not None and vis_area:
+        sat = saturated & visible
+        sat_area = float(area[sat].sum())
+        out["saturated_share"] = round(sat_area / vis_area, 4)
+        out["saturated_predicted_covered_share"] = (round(float(area[sat & covered].sum()) / sat_area, 4)
+                                                    if sat_area else 0.0)
+        if out["saturated_share"] >= SATURATION_NOTE_SHARE and out["saturated_predicted_covered_share"] >= 0.5:
+            out["notes"].append(
+                f"{out['saturated_share']:.0%} of the visible area overexposes the cameras at "
+                f"{config.exposure_us:g} µs in the nominal simulation, and the model calls "
+                f"{out['saturated_predicted_covered_share']:.0%} of that covered; a model trained as the shipped one "
+                f"over-predicts there (the shipped one on the Pocket's top, facing the scanner at 1000 µs: 95 % "
+                f"predicted, 0–21 % acquired by three reality-twin scans): try a shorter exposure, or compare "
+                f"with `vpp simulate`")
+    return out
+
+
 def load_predictor(path=None, seed: int = 0):
     """A function (part, scanner, config) → (T,) bool covered, for the planner, with
     ``.exposures`` (the covered masks of one pose at several exposures, traced once) and
