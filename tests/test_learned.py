@@ -321,6 +321,17 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     assert main(["dataset"] + args) == 0
     d = load_scan(tmp_path / "ds4" / "stair" / "scan_rec_9.npz")
     assert len(d["labels"]) > 100 and not d["labels"].any()
+    # resumed: a scan file is kept only while its recording is the same; a folder of that name
+    # with other points is labelled again, not served the old labels
+    kept = tmp_path / "ds4" / "stair" / "scan_rec_0.npz"
+    stamp = kept.stat().st_mtime_ns
+    shutil.rmtree(recs / "rec_9")
+    shutil.copytree(recs / "rec_1", recs / "rec_9")
+    assert main(["dataset"] + args) == 0
+    assert kept.stat().st_mtime_ns == stamp
+    again = load_scan(tmp_path / "ds4" / "stair" / "scan_rec_9.npz")
+    assert np.array_equal(again["labels"], load_scan(tmp_path / "ds4" / "stair" / "scan_rec_1.npz")["labels"])
+    assert again["labels"].any()
 
 
 def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):

@@ -138,11 +138,28 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     for i, rec in enumerate(recordings, 1):
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
-        if not _finished(target, say):
-            _save_scan(scan_of_recording(part, scanner, rec, seed, scale, {"recording": str(rec.source)}), target)
+        key = recording_key(rec, scanner, seed, scale, edge_length)
+        if _finished(target, say) and load_scan(target)["meta"].get("recording_key") != key:
+            # a folder of that name made before from other points, another pose or other settings:
+            # its labels are not this recording's
+            say(f"{target.name}: made from another recording named {name} (or other settings); made again")
+            target.unlink()
+        if not target.exists():
+            _save_scan(scan_of_recording(part, scanner, rec, seed, scale,
+                                         {"recording": str(rec.source), "recording_key": key}), target)
         done.append(str(target))
         say(f"[{i}/{len(recordings)}] {name} ({(time.perf_counter() - start) / i:.1f} s per recording)")
     return done
+
+
+def recording_key(rec, scanner: Scanner, seed: int, scale: float, edge_length) -> str:
+    """A hash of what a recording's scan file is made from: its points, configuration (pose,
+    exposure, materials), the scanner, and the run's seed, scale and mesh size; a resumed
+    ``vpp dataset --recordings`` keeps a scan file only where it matches."""
+    h = hashlib.sha256(np.ascontiguousarray(rec.points, np.float64).tobytes())
+    h.update(json.dumps([rec.config.to_dict(), scanner.to_dict(), int(seed), float(scale),
+                         None if edge_length is None else float(edge_length)], sort_keys=True, default=str).encode())
+    return h.hexdigest()
 
 
 @dataclass(frozen=True)
