@@ -50,6 +50,22 @@ def test_dataset_files_and_resume(tiny):
                       exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=1)
 
 
+def test_validation_scans_given_are_left_out_of_training(tiny, tmp_path):
+    """--val scans that the training datasets also hold are not trained on (the early stop would
+    judge the model on what it learnt); the validation scans drawn by default are named."""
+    from vpp.coverage.train import train
+
+    out, files = tiny
+    said: list[str] = []
+    train(files, tmp_path / "m.pt", [files[0]], m=4, depth=3, voxel_size=1.5, epochs=1, progress=said.append)
+    assert f"{len(files) - 1} training and 1 validation scans" in " ".join(said)
+    assert any("1 of the validation scans are also in the training datasets" in m for m in said)
+    said.clear()
+    train(files, tmp_path / "n.pt", m=4, depth=3, voxel_size=1.5, epochs=1, progress=said.append)
+    drawn = [m for m in said if m.startswith("validation scans (drawn with --seed): ")]
+    assert len(drawn) == 1 and sum(Path(f).name in drawn[0] for f in files) == 1
+
+
 def test_saturated_triangles_are_those_the_nominal_decoder_rejects():
     """vpp predict's overexposure share: where some fringe pattern reaches the sensor's maximum at a
     visible triangle's barycentre. The Pocket's top faces the scanner: nothing saturates at 100 µs,

@@ -399,7 +399,8 @@ def cmd_train(args) -> int:
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
     if hist["best_val_fbeta"] < 0.1:
         print(f"vpp train: note: a validation Fβ of {hist['best_val_fbeta']:.3f} is a model that predicts almost "
-              "nothing covered: train longer (--epochs) or on more scans", file=sys.stderr)
+              "nothing covered: train on more scans, longer (--epochs, --patience), or with a larger --lr (the "
+              "paper's 1e-4 is the default; the shipped model was trained at 1e-3)", file=sys.stderr)
     return 0
 
 

@@ -435,6 +435,15 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         n_val = max(1, int(round(val_fraction * len(files))))
         val_files = [files[i] for i in order[:n_val]]
         files = [files[i] for i in order[n_val:]]
+        say("validation scans (drawn with --seed): " + ", ".join(Path(f).name for f in sorted(val_files)))
+    else:
+        # a validation scan that is also a training one would make the early stop judge the model
+        # on what it learnt: left out of training
+        held = {str(Path(f).resolve()) for f in val_files}
+        both = [f for f in files if str(Path(f).resolve()) in held]
+        if both:
+            files = [f for f in files if str(Path(f).resolve()) not in held]
+            say(f"{len(both)} of the validation scans are also in the training datasets: left out of training")
     tr = load_samples(files, voxel_size)
     va = load_samples(sorted(map(str, val_files)), voxel_size)
     if not tr or not va:
