@@ -108,6 +108,10 @@ def test_saturated_triangles_are_those_the_nominal_decoder_rejects():
 
 
 def test_metrics_closed_form():
+    # nothing predicted covered: precision 0 where something was covered (not 1), 1 where nothing was
+    gave_up = metrics(np.zeros(4, bool), np.array([1, 0, 1, 0], bool))
+    assert gave_up["precision"] == 0.0 and gave_up["recall"] == 0.0 and gave_up["fbeta"] == 0.0
+    assert metrics(np.zeros(3, bool), np.zeros(3, bool))["precision"] == 1.0
     m = metrics(np.array([1, 1, 0, 0, 1], bool), np.array([1, 0, 0, 1, 1], bool))
     p, r = 2 / 3, 2 / 3
     assert m["precision"] == pytest.approx(p) and m["recall"] == pytest.approx(r)
@@ -131,6 +135,11 @@ def test_train_evaluate_predict(tiny, tmp_path, capsys):
     r = json.loads(report.read_text())
     assert set(r) >= {"3DSCP-Net", "fov", "hpr", "nominal simulation"}
     assert r["fov"]["recall"] == 1.0  # FOV-only calls every visible triangle covered
+    # each configuration's scores, whose means are the table's
+    per = r["per_configuration"]
+    assert len(per) == r["configurations"] and all(Path(p["scan"]).is_file() for p in per)
+    for name in ("3DSCP-Net", "fov", "nominal simulation"):
+        assert np.mean([p[name]["fbeta"] for p in per]) == pytest.approx(r[name]["fbeta"], abs=1e-12)
     pred = tmp_path / "pred"
     assert main(["predict", str(EXAMPLES / "stair" / "part.step"), "--config", str(EXAMPLES / "stair" / "config.json"),
                  "--model", str(model), "--edge-length", "4", "--out", str(pred), "-q"]) == 0

@@ -45,7 +45,9 @@ def metrics(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
     fn = float(np.count_nonzero(~pred & label))
     tn = float(np.count_nonzero(~pred & ~label))
     recall = tp / (tp + fn) if tp + fn else 1.0
-    precision = tp / (tp + fp) if tp + fp else 1.0
+    # nothing predicted covered: right (1) only where nothing was covered, else 0 (scikit-learn's
+    # zero_division), so that a model that gives up on a scan does not gain precision by it
+    precision = tp / (tp + fp) if tp + fp else (1.0 if not tp + fn else 0.0)
     b2 = BETA ** 2
     f = (1 + b2) * precision * recall / (b2 * precision + recall) if precision + recall else 0.0
     return {"recall": recall, "precision": precision, "accuracy": (tp + tn) / max(tp + tn + fp + fn, 1),
@@ -567,7 +569,9 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
             y = np.concatenate([s.labels for s in tr])
             clf = HistGradientBoostingClassifier(max_iter=200, random_state=0).fit(X, y)
             rows["gradient boosting"] = [_scored(clf.predict(s.raw).astype(bool), s.labels) for s in samples]
-    return {name: mean_metrics(r) for name, r in rows.items()} | {"configurations": len(samples)}
+    per = [{"scan": s.name, **{name: r[k] for name, r in rows.items()}} for k, s in enumerate(samples)]
+    return ({name: mean_metrics(r) for name, r in rows.items()} | {"configurations": len(samples)}
+            | {"per_configuration": per})
 
 
 def _scored(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
@@ -586,6 +590,12 @@ def format_table(report: dict) -> str:
     if "expected_coverage_error" in net:
         lines.append(f"3DSCP-Net expected coverage (mean of its calibrated probabilities): |Δcov| "
                      f"{net['expected_coverage_error']:.3f} (uncalibrated {net['raw_expected_coverage_error']:.3f})")
+    lost = [Path(r["scan"]).name for r in report.get("per_configuration", [])
+            if "3DSCP-Net" in r and r["3DSCP-Net"]["recall"] == 0.0]
+    if lost:
+        lines.append(f"3DSCP-Net finds none of the covered triangles on {len(lost)} of {report['configurations']} "
+                     f"configurations: {', '.join(lost[:6])}{' …' if len(lost) > 6 else ''} (each configuration's "
+                     "scores: per_configuration in --out)")
     lines.append(f"({report.get('configurations', 0)} configurations; Fβ with β = 1/√2, |Δcov| the error of the "
                  "covered share of the visible triangles; averaged per configuration)")
     return "\n".join(lines)
