@@ -80,3 +80,9 @@ def test_label_a_simulated_recording(stair):
     # the same points exported in metres: said so
     with pytest.raises(RecordingError, match=r"do not overlap the part.*exported in metres\?"):
         label_recording(stair, scanner, Recording(cfg, scan.points / 1000.0))
+    # a part 25.4 times too small (a mesh in inches) under recordings in mm: said so
+    from vpp.simulation.part import Part
+
+    small = Part(stair.vertices / 25.4, stair.triangles, stair.face_ids, source="stair_in.stl")
+    with pytest.raises(RecordingError, match=r"do not overlap the part.*the mesh in inches or metres\?"):
+        label_recording(small, scanner, scan.recording())

@@ -62,9 +62,15 @@ def _load_part(args, say):
 
     if not 0 < args.sharp_angle < 180:
         raise VppErrorArg(f"--sharp-angle must be in (0, 180) degrees, got {args.sharp_angle:g}")
-    return load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
+    from vpp.simulation.part import mesh_units_note
+
+    part = load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
                      max_triangles=args.max_triangles, subdivide_to=args.edge_length,
                      sharp_angle_deg=args.sharp_angle)
+    note = mesh_units_note(part)
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    return part
 
 
 def _load_scanner(args):
@@ -83,7 +89,10 @@ def cmd_info(args) -> int:
         return 0
     bb = info["bounding_box_mm"]
     print(f"{info['name']}  ({info['source']})")
-    print(f"units in file: {info['units']} (all vpp values in mm)")
+    if str(info["source"]).lower().endswith((".step", ".stp")):
+        print(f"units in file: {info['units']} (all vpp values in mm)")
+    else:
+        print("units in file: none (a mesh carries no unit; read as mm, as are all vpp values)")
     print(f"triangles: {info['triangles']}  vertices: {info['vertices']}  area: {info['area_mm2']:.1f} mm²")
     print("bounding box: " + " x ".join(f"{s:.2f}" for s in bb["size"]) + " mm, from "
           + ", ".join(f"{v:.2f}" for v in bb["min"]) + " to " + ", ".join(f"{v:.2f}" for v in bb["max"]))

@@ -95,7 +95,8 @@ def label_recording(part: Part, scanner, recording, eps_mm: float = EPS_D_MM, re
 
 def units_hint(points: np.ndarray, part: Part) -> str:
     """"; …in metres?" when a cloud of points spans under a hundredth of the part (a recording
-    exported in metres, or in inches the other way), else ""."""
+    exported in metres); "; …in inches or metres?" when it spans over ten times the part (a mesh
+    in inches, or a part too small by its unit), else ""."""
     p = np.asarray(points, float).reshape(-1, 3)
     if len(p) < 10:
         return ""
@@ -103,6 +104,11 @@ def units_hint(points: np.ndarray, part: Part) -> str:
     if 0 < span < 0.01 * size:
         return (f"; its points span {span:.3g} mm where the part spans {size:.0f} mm: exported in metres? "
                 "(points.ply is in mm)")
+    if span > 10 * size > 0:
+        mesh = not part.source.lower().endswith((".step", ".stp"))
+        return (f"; its points span {span:.4g} mm where the part spans {size:.3g} mm: "
+                + ("the mesh in inches or metres? (a mesh carries no unit and is read in mm)" if mesh else
+                   "points in another unit? (points.ply is in mm)"))
     return ""
 
 

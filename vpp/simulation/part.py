@@ -59,6 +59,20 @@ MESH_SUFFIXES = (".ply", ".obj", ".stl")
 #: a mesh smaller than this across (mm) is refused: likely exported in metres (a mesh carries no
 #: unit), and far below what a structured-light scanner resolves either way
 MIN_MESH_SIZE_MM = 1.0
+#: a mesh smaller than this across (but over :data:`MIN_MESH_SIZE_MM`) is read, with a note that it
+#: may be in inches: a robot-mounted scanner's parts are rarely under a centimetre
+SMALL_MESH_NOTE_MM = 10.0
+
+
+def mesh_units_note(part: "Part") -> str | None:
+    """A note for a mesh (no unit in the file) under :data:`SMALL_MESH_NOTE_MM` across, else None."""
+    if part.source.lower().endswith((".step", ".stp")) or not part.n_triangles:
+        return None
+    size = float(np.ptp(part.vertices, axis=0).max())
+    if size >= SMALL_MESH_NOTE_MM:
+        return None
+    return (f"{part.source}: the mesh is {size:.3g} mm across; a mesh carries no unit and is read in mm: "
+            f"if it is in inches it is {size * 25.4:.4g} mm, so export it in mm")
 STEP_SUFFIXES = (".step", ".stp")
 
 # gmsh's frontal mesher makes edges up to ~25 % longer than the size asked for; asking for less
