@@ -318,6 +318,14 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     args[4] = str(tmp_path / "ds2")
     assert main(["dataset"] + args) == 2
     assert "rec_2" in capsys.readouterr().err and not (tmp_path / "ds2").exists()
+    # refused before any recording is labelled, even into a folder that a resumed run keeps
+    from vpp.coverage.dataset import recordings_dataset
+    from vpp.errors import RecordingError
+
+    with pytest.raises(RecordingError, match="rec_2: the recorded points do not overlap the part"):
+        recordings_dataset(step, [Recording.load(recs / "rec_0"), Recording.load(recs / "rec_2")],
+                           tmp_path / "ds5", scanner, edge_length=4.0)
+    assert not list((tmp_path / "ds5").glob("**/scan_*.npz"))
     # a recording on the part but none of it where this pose sees (its points on the faces the
     # scanner cannot see, as from another pose): it overlaps the part, yet covers nothing visible
     import shutil

@@ -133,8 +133,10 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
     part = _part(str(part_path), edge_length)
+    check_recordings_first(part, scanner, recordings)
     folder = _part_folder(Path(out), part)
     done, start = [], time.perf_counter()
+    say(f"{len(recordings)} recordings: registration (ICP), labels, features and the nominal simulation of each")
     for i, rec in enumerate(recordings, 1):
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
@@ -160,6 +162,31 @@ def recording_key(rec, scanner: Scanner, seed: int, scale: float, edge_length) -
     h.update(json.dumps([rec.config.to_dict(), scanner.to_dict(), int(seed), float(scale),
                          None if edge_length is None else float(edge_length)], sort_keys=True, default=str).encode())
     return h.hexdigest()
+
+
+def check_recordings_first(part: Part, scanner: Scanner, recordings: list, sample: int = 2000) -> None:
+    """Refuse a set of recordings before any is labelled where one's pose puts the part outside
+    the measurement volume, or one's points do not overlap the part: the checks
+    :func:`scan_of_recording` makes, at the cost of one nearest-surface query of ``sample`` points
+    per recording, ICP (the same verdict as labelling) only for those under half on the part at
+    the nominal pose. :class:`vpp.errors.RecordingError` names the recording."""
+    from vpp.coverage.label import register_points
+    from vpp.simulation.geometry import MeshDistance
+    from vpp.simulation.virtual import VirtualScanner
+
+    md = None
+    for rec in recordings:
+        try:
+            VirtualScanner(scanner).check(part, rec.config)
+        except ConfigError as exc:
+            raise RecordingError(str(exc)) from None
+        pts = rec.points_in_part()
+        if not len(pts):
+            continue
+        md = md or MeshDistance(part.vertices, part.triangles)
+        sub = pts[np.random.default_rng(0).choice(len(pts), min(len(pts), sample), replace=False)]
+        if (md.nearest(sub, 2.0)[1] >= 0).mean() < 0.5:
+            register_points(part, pts, strict=True, source=str(rec.source), distance=md)
 
 
 @dataclass(frozen=True)
