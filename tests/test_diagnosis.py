@@ -134,7 +134,20 @@ def test_bad_recordings_raise_one_line_naming_the_folder(stair, tmp_path):
         diagnose(part, scanner, both[:1])
     (empty / "points.ply").unlink()
     (empty / "config.json").unlink()
-    assert len(load_recordings(tmp_path / "set")) == 1
+    said: list[str] = []
+    assert len(load_recordings(tmp_path / "set", notes=said.append)) == 1
+    assert said == [f"{tmp_path / 'set'}: rec_empty: no config.json or points.ply, not a recording: skipped"]
+    # NaN coordinates (a scanner's undecoded pixels in an organised cloud) are dropped, and said
+    nan = tmp_path / "nan" / "rec_nan"
+    good.save(nan, images=False)
+    pts = np.concatenate([good.points, np.full((7, 3), np.nan), good.points[:1] + [np.inf, 0.0, 0.0]])
+    write_points_ply(nan / "points.ply", pts)
+    said.clear()
+    (rec,) = load_recordings(tmp_path / "nan", notes=said.append)
+    assert np.allclose(rec.points, good.points, atol=1e-3) and "8 points with NaN or infinite coordinates dropped" in said[0]
+    write_points_ply(nan / "points.ply", np.full((3, 3), np.nan))
+    with pytest.raises(RecordingError, match="empty .every point has NaN"):
+        Recording.load(nan)
     # recordings one level deeper are not silently left out
     good.save(tmp_path / "set" / "more" / "rec_deep", images=False)
     with pytest.raises(RecordingError, match="more holds recording folders of its own"):

@@ -73,6 +73,11 @@ def _load_part(args, say):
     return part
 
 
+def _note(message: str) -> None:
+    """A note on stderr, shown under --quiet too (it is about the inputs, not progress)."""
+    print(f"note: {message}", file=sys.stderr)
+
+
 def _load_scanner(args):
     from vpp.simulation.scanner import Scanner
 
@@ -355,7 +360,7 @@ def cmd_dataset(args) -> int:
             raise VppErrorArg("vpp dataset --recordings: name the one part the recordings are of")
         from vpp.diagnosis import load_recordings
 
-        recordings = load_recordings(args.recordings)
+        recordings = load_recordings(args.recordings, notes=_note)
         out = Path(args.out)
         if out.exists():  # resuming: finished files are kept, a failure leaves none half-written
             files = recordings_dataset(args.parts[0], recordings, out, scanner, seed=args.seed, scale=args.scale,
@@ -513,7 +518,7 @@ def cmd_diagnose(args) -> int:
 
     say = _progress(args.quiet)
     scanner = _load_scanner(args)
-    recordings = load_recordings(args.recordings)
+    recordings = load_recordings(args.recordings, notes=_note)
     part = _load_part(args, say)
     with staged_output(args.out) as out:
         result = diagnose(part, scanner, recordings, out_dir=out, seed=args.seed, scale=args.scale, progress=say)

@@ -78,10 +78,17 @@ class Recording:
             points, intensity = read_points_ply(ply)
         except ValueError as exc:
             raise RecordingError(f"{ply}: {exc}") from None
+        meta: dict = {}
+        finite = np.isfinite(points).all(axis=1)
+        if not finite.all():
+            # a scanner writes NaN for the pixels it could not decode (an organised cloud): those
+            # are not points, and are dropped (counted in meta)
+            meta["non_finite_points_dropped"] = int((~finite).sum())
+            points = points[finite]
+            intensity = None if intensity is None else intensity[finite]
         if len(points) == 0 and not allow_empty:   # (a scan that acquired nothing: ``allow_empty``)
-            raise RecordingError(f"{ply}: the point cloud is empty")
-        if not np.isfinite(points).all():
-            raise RecordingError(f"{ply}: the point cloud has NaN or infinite coordinates")
+            raise RecordingError(f"{ply}: the point cloud is empty"
+                                 + (" (every point has NaN or infinite coordinates)" if meta else ""))
         images: dict[str, np.ndarray] = {}
         if with_images:
             from PIL import Image
@@ -90,4 +97,4 @@ class Recording:
                 files = sorted(folder.glob(f"{cam}_[0-9][0-9].png"))
                 if files:
                     images[cam] = np.stack([np.asarray(Image.open(f)) for f in files])
-        return cls(config, points, intensity, images, {}, str(folder))
+        return cls(config, points, intensity, images, meta, str(folder))
