@@ -55,6 +55,35 @@ def test_covered_triangles_equal_brute_force(stair, rng):
     assert np.array_equal(sets[0], covered_triangles(stair, pts[:120], 0.3)) and 0 < sets[0].sum() < want.sum()
 
 
+def test_nearest_triangle_equals_brute_force(stair, rng):
+    """MeshDistance.nearest (the k nearest barycentres first, every triangle within reach only
+    where those do not decide) against every triangle: points on the surface, off it by up to
+    3 mm, beyond the radius; on the stair and on a mesh of one large and many small triangles
+    (where the largest triangle's reach makes the k nearest undecided)."""
+    import trimesh
+
+    big = trimesh.creation.box((80, 60, 20))
+    small = trimesh.creation.icosphere(3, radius=4.0)
+    small.vertices += [0, 0, 16]
+    mixed = trimesh.util.concatenate([big, small])
+    for verts, tris in [(stair.vertices, stair.triangles), (mixed.vertices, mixed.faces)]:
+        corners = np.asarray(verts, float)[np.asarray(tris)]
+        centres = corners.mean(axis=1)
+        pts = np.concatenate([centres[rng.choice(len(tris), 300)] + rng.normal(0, s_, (300, 3))
+                              for s_ in (0.01, 0.5, 1.5, 4.0)])
+        d, tri = MeshDistance(verts, tris).nearest(pts, 2.0)
+        want = np.empty(len(pts))
+        for i, p in enumerate(pts):
+            q = closest_point_on_triangles(np.tile(p, (len(tris), 1)), corners[:, 0], corners[:, 1], corners[:, 2])
+            want[i] = np.linalg.norm(q - p, axis=1).min()
+        near = want <= 2.0
+        assert near.sum() > 600 and (~near).sum() > 50
+        assert np.array_equal(np.isfinite(d), near) and np.all(tri[~near] == -1)
+        assert np.allclose(d[near], want[near], rtol=0, atol=1e-12)
+        q = closest_point_on_triangles(pts[near], *corners[tri[near]].transpose(1, 0, 2))
+        assert np.allclose(np.linalg.norm(q - pts[near], axis=1), want[near], atol=1e-12)   # tri is that one
+
+
 def test_icp_recovers_a_known_pose_error(stair, rng):
     pts = stair.barycentres[rng.choice(stair.n_triangles, 5000, replace=False)]
     R = _rodrigues(np.radians([0.3, -0.2, 0.4]))

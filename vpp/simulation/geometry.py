@@ -2,9 +2,10 @@
 
 :func:`closest_point_on_triangles` is Ericson's region test ("Real-Time Collision Detection",
 5.1.5), vectorised over pairs. :class:`MeshDistance` finds, for many points, the nearest triangle
-of a mesh within a search radius: candidates come from a k-d tree over triangle barycentres queried
-with radius r + the largest barycentre-to-corner distance (every triangle within r of a point has
-its barycentre within that bound), then the exact distance decides.
+of a mesh within a search radius: candidates come from a k-d tree over triangle barycentres, the
+few nearest first; every triangle within r of a point has its barycentre within r + the largest
+barycentre-to-corner distance, which bounds what else must be examined, and the exact distance
+decides.
 """
 
 from __future__ import annotations
@@ -61,15 +62,53 @@ class MeshDistance:
         self.reach = float(np.linalg.norm(self.corners - self.centres[:, None], axis=2).max())
         self.tree = cKDTree(self.centres)
 
+    #: triangles whose barycentres are nearest, examined first (:meth:`nearest`)
+    K_NEAREST = 8
+
     def nearest(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """(dist (N,), tri (N,)) of each point's nearest triangle within ``radius`` mm;
-        inf and -1 where none is that close."""
+        inf and -1 where none is that close. Exact: the :data:`K_NEAREST` triangles whose
+        barycentres are nearest are examined first; a triangle whose barycentre lies further than
+        the best distance found plus the mesh's largest barycentre-to-corner distance cannot be
+        nearer, so a point whose k-th barycentre lies that far (or beyond the search) is decided,
+        and only the others examine every triangle within reach (:meth:`_nearest_in_balls`)."""
         points = np.asarray(points, float)
         n = len(points)
         best = np.full(n, np.inf)
         tri = np.full(n, -1, np.int64)
         if n == 0:
             return best, tri
+        k = min(self.K_NEAREST, len(self.centres))
+        dc, cand = self.tree.query(points, k=k, distance_upper_bound=radius + self.reach)
+        dc, cand = np.asarray(dc).reshape(n, k), np.asarray(cand).reshape(n, k)
+        ok = cand < len(self.centres)
+        owner = np.repeat(np.arange(n), ok.sum(axis=1))
+        cand = cand[ok]
+        if len(cand):
+            c = self.corners[cand]
+            q = closest_point_on_triangles(points[owner], c[:, 0], c[:, 1], c[:, 2])
+            d = np.linalg.norm(q - points[owner], axis=1)
+            order = np.lexsort((d, owner))
+            first = np.ones(len(order), bool)
+            first[1:] = owner[order][1:] != owner[order][:-1]
+            sel = order[first]
+            best[owner[sel]] = d[sel]
+            tri[owner[sel]] = cand[sel]
+        # undecided: all k found (more may lie within reach) and the k-th not beyond best + reach
+        unsure = np.flatnonzero(ok[:, -1] & (dc[:, -1] < np.minimum(best, radius) + self.reach))
+        if len(unsure):
+            b, t = self._nearest_in_balls(points[unsure], radius)
+            best[unsure], tri[unsure] = b, t
+        far = best > radius
+        best[far], tri[far] = np.inf, -1
+        return best, tri
+
+    def _nearest_in_balls(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`nearest` by examining every triangle whose barycentre lies within
+        ``radius`` + reach of each point."""
+        n = len(points)
+        best = np.full(n, np.inf)
+        tri = np.full(n, -1, np.int64)
         lists = self.tree.query_ball_point(points, radius + self.reach)
         counts = np.fromiter((len(x) for x in lists), np.int64, n)
         if counts.sum() == 0:
