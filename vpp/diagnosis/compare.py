@@ -86,9 +86,10 @@ NEIGHBOUR_MM = 0.6
 class NearestTriangles(MeshDistance):
     """Nearest triangle of a mesh for many points, from the k nearest triangle barycentres.
 
-    :class:`MeshDistance` examines every triangle within the search radius, which costs a second
-    per ten thousand points on a 1 mm mesh; here only the ``k`` triangles whose barycentres are
-    nearest are candidates. On a mesh whose triangles are small against the radius this finds
+    :class:`MeshDistance` is exact: where its few nearest barycentres do not decide (points off
+    the surface by more than a triangle's size: inter-reflection ghosts, a blurred edge), it
+    examines every triangle within reach, about a second per ten thousand points on a 1 mm mesh;
+    here only the ``k`` triangles whose barycentres are nearest are candidates. On a mesh whose triangles are small against the radius this finds
     the true nearest triangle all but always (tests compare it with :class:`MeshDistance`).
     """
 
