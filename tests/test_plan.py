@@ -58,6 +58,14 @@ def test_fov_plan_covers_the_top_and_a_side(box):
         assert len(warned) == 1 and [int(f) for f in re.findall(r"face (\d+) \(", warned[0])] == short, warned
     else:
         assert not warned
+    # and marks those specs at risk (their status stays the planning model's)
+    risky = [s["name"] for s in d["specs"]
+             if any(v + 1e-9 < s["required_coverage"] for v in s["predicted"]["simulated"].values())]
+    assert p.at_risk == risky and all(("at_risk" in s) == (s["name"] in risky) for s in d["specs"])
+    from vpp.planning.plan import percent_pair
+
+    assert percent_pair(0.046, 0.05) == ("4.6%", "5%") and percent_pair(0.02, 0.05) == ("2%", "5%")
+    assert percent_pair(0.0499, 0.05) == ("4.99%", "5%") and percent_pair(0.05, 0.05) == ("5%", "5%")
 
 
 def test_fov_plan_scans_at_the_scanners_default_exposure(box):

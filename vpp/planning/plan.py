@@ -113,6 +113,12 @@ class Plan:
         return all(s["status"] == "ok" for s in self.specs)
 
     @property
+    def at_risk(self) -> list[str]:
+        """The specs ok under the planning model that the simulation of the plan's own poses
+        leaves short (FOV-only plans: ``specs[].at_risk`` says by how much)."""
+        return [s["name"] for s in self.specs if s.get("at_risk")]
+
+    @property
     def robot_poses(self) -> int:
         """Robot poses: consecutive scans from the same pose (several exposures) count once."""
         if self.setup_plans:
@@ -582,11 +588,18 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             if sp["status"] != "ok" or not sim:
                 continue
             r = sp["required_coverage"]
-            short.update({f: (v, r) for f, v in sim.items() if v + 1e-9 < r and (f not in short or short[f][1] < r)})
+            low = {f: v for f, v in sim.items() if v + 1e-9 < r}
+            if low:
+                # ok under FOV-only, yet its own poses' simulation falls short: at risk (status stays
+                # the planning model's, as DESIGN's format has it)
+                sp["at_risk"] = ("the simulation of these poses acquires "
+                                 + ", ".join(f"{percent_pair(v, r)[0]} of face {f}" for f, v in low.items())
+                                 + f" ({r:.0%} required)")
+            short.update({f: (v, r) for f, v in low.items() if f not in short or short[f][1] < r})
         if short:
             listed = sorted(short.items(), key=lambda x: int(x[0]))
             note = ("FOV-only: the simulation of these poses acquires less than required of "
-                    + ", ".join(f"face {f} ({v:.0%}, {r:.0%} required)" for f, (v, r) in listed)
+                    + ", ".join(f"face {f} ({percent_pair(v, r)[0]}, {r:.0%} required)" for f, (v, r) in listed)
                     + ": the scanner may not acquire what theoretical visibility promises; plan with "
                     "--coverage simulated or learned")
             say(f"warning: {note}")
@@ -596,6 +609,16 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                                 "visible": float(seen_best[f])} for f in sorted(unmet_faces)}
     solver["seconds_total"] = time.perf_counter() - t_start
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
+
+
+def percent_pair(value: float, required: float) -> tuple[str, str]:
+    """``value`` and ``required`` as percentages, with a decimal (or more) where whole ones would
+    print the same for a value short of the requirement ("4.6%", "5%", not "5%", "5%")."""
+    for digits in (0, 1, 2, 3):
+        a = f"{100 * value:.{digits}f}%"
+        if a != f"{100 * required:.{digits}f}%" or value >= required:
+            return a, f"{100 * required:.0f}%"
+    return a, f"{100 * required:.0f}%"
 
 
 #: plan()'s whole-number options (and ``setups``, ``cap_views`` of the command and the library)

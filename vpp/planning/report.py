@@ -137,6 +137,8 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
             if low and badge == "ok":
                 badge = "at-risk"
                 note = f"faces {', '.join(low)} below {s['required_coverage']:.0%} in the worst what-if setup"
+        if s.get("at_risk") and badge == "ok":
+            badge, note = "at-risk", f"at risk: {s['at_risk']}"
         if "setup" in s:
             note = f"setup {s['setup']}" + (f"; {note}" if note else "")
         rows.append(f"<tr class='{badge}'><td>{e(s['name'])}</td><td>{e(', '.join(map(str, s['faces'])))}</td>"
@@ -210,7 +212,7 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ backg
 <p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
 solver {e(str(solver.get('status')))}, objective {_num(solver.get('objective'))}, bound {_num(solver.get('bound'))},
 gap {_num(solver.get('gap'), '.0%')}{cut_line}, {solver.get('seconds_total', 0):.1f} s in all.
-Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>.{robust_line}{setups_line}</p>
+Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>{f" ({len(plan.at_risk)} at risk: the simulation of these poses leaves them short)" if plan.ok and plan.at_risk else ''}.{robust_line}{setups_line}</p>
 {warn_line}<p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered
 <span style="background:rgb{tuple(int(255 * c) for c in MISSED)}"></span>ROI not covered{' (blends: the expected covered share)' if graded else ''}
 <span style="background:rgb{tuple(int(255 * c) for c in OTHER)}"></span>other faces; lines: each pose's measurement volume</p>
