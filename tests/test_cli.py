@@ -1,6 +1,7 @@
 """The vpp command: outputs, exit codes, one-line errors, nothing written on bad input."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -202,6 +203,21 @@ def test_out_where_a_file_is_is_refused_before_any_work(tmp_path, where):
     assert len(lines) == 1 and "--out" in lines[0] and "afile" in lines[0], r.stderr
     assert "meshing" not in r.stderr                       # refused before the part was even read
     assert (tmp_path / "afile").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_out_where_no_folder_can_be_made_is_refused_in_one_line():
+    """An --out in a folder that takes no new one (here /proc, as a read-only disk would):
+    one line naming it and why, before any work (it was a traceback of the staging folder)."""
+    from vpp.errors import VppError
+    from vpp.outdir import check_out
+
+    if not Path("/proc/self").is_dir():
+        pytest.skip("no /proc on this system")
+    with pytest.raises(VppError, match=r"--out /proc/vpp-out: cannot write in /proc \("):
+        check_out("/proc/vpp-out")
+    r = _run(["visible", str(POCKET / "part.step"), "--config", str(POCKET / "config.json"),
+              "--out", "/proc/vpp-out", "--edge-length", "4"])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "/proc" in r.stderr, r.stderr
 
 
 def test_staged_output_replaces_an_earlier_runs_setups_and_keeps_the_rest(tmp_path):

@@ -34,6 +34,14 @@ def check_out(out: str | Path, folder: bool = True) -> None:
             if not parent.is_dir():
                 raise VppError(f"--out {out}: {parent} is a file, not a folder")
             break
+    else:
+        parent = Path(".")
+    # the nearest existing folder must take a new one (a read-only disk, no permission, /proc)
+    where = out if out.is_dir() else parent
+    try:
+        shutil.rmtree(tempfile.mkdtemp(prefix=".vpp-write-check-", dir=where))
+    except OSError as exc:
+        raise VppError(f"--out {out}: cannot write in {where} ({exc.strerror or type(exc).__name__})") from None
 
 
 @contextmanager
