@@ -143,7 +143,7 @@ def test_roi_command_reads_step_pmi(tmp_path):
     assert r.returncode == 0, r.stderr
     roi = json.loads(out.read_text())
     assert len(roi["specs"]) == 6 and all(s["faces"] for s in roi["specs"])
-    assert "6 specs" in r.stderr
+    assert "6 specs" in r.stderr and "every spec asks 95% of each of its faces, datums included" in r.stderr
 
 
 def test_diagnose_bad_recordings(tmp_path):

@@ -555,6 +555,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                     why += (f"; they see enough of {faces_text(seen)}: what the {coverage} model predicts the scanner "
                             "acquires of them from those poses is short (how the surface reflects at those angles "
                             "and exposures), which another placement would not change")
+                    sim = pred.get("simulated") or {}
+                    kinder = [f for f in seen if coverage == "learned" and sim.get(str(f), 0.0) + 1e-9 >= s.required_coverage]
+                    if kinder:
+                        why += ("; yet the simulation of this plan's poses acquires "
+                                + ", ".join(f"{sim[str(f)]:.0%} of face {f}" for f in kinder)
+                                + ": the learned model, trained on the reality twin's spread of glossy finishes, is "
+                                "the more pessimistic here (--coverage simulated plans on the simulation)")
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(

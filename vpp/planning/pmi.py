@@ -924,6 +924,9 @@ def main_roi(step_path: str | Path, out_path: str | Path | None = None, err=None
           file=err)
     for line in result.problems:
         print(f"{step_path}: {line}", file=err)
+    print(f"{step_path}: every spec asks {result.roi['required_coverage']:.0%} of each of its faces, datums "
+          "included (the PMI says nothing of coverage): give a spec its own required_coverage where less "
+          "will do (the walls of a bore, a datum seen in part)", file=err)
     return result
 
 
