@@ -146,6 +146,12 @@ def test_vpp_plan_command_and_report(tmp_path, box):
     assert "top_flat" in html and "data:image/png;base64," in html
     # the plan's warnings (FOV-only: what the simulation of its poses acquires) are on the page
     assert all(f"<b>Warning:</b> {w}" in html for w in d["solver"].get("warnings", []))
+    # and the solver's status in words (what it says of the pose count)
+    from vpp.planning.setcover import STATUS_MEANING, status_meaning
+
+    assert status_meaning(d["solver"]["status"]) and status_meaning(d["solver"]["status"]) in html
+    assert status_meaning("core_optimal, optimal by exhaustive search").startswith("proved the fewest")
+    assert status_meaning("no such status") == "" and all(STATUS_MEANING.values())
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("headless Chromium is not installed (scripts/test.sh installs it as root)")

@@ -196,6 +196,8 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
             f"{st['poses'][0] + 1}–{st['poses'][-1] + 1}" if st["poses"] else f"setup {st['setup']} ({_placed_as(st)}), no pose"
             for st in setups) + " (each setup's own plan and report in setup-N/; positions in the part's frame).")
     cut = solver.get("max_poses")
+    from vpp.planning.setcover import status_meaning
+
     cut_line = (f" (of the set cover's {cut['optimum_robot_poses']}-pose plan, cut to the {cut['max_poses']} "
                 "poses that meet the most requirements by --max-poses)" if cut else "")
     warn_line = "".join(f"<p><b>Warning:</b> {e(w)}</p>\n" for w in solver.get("warnings", []))
@@ -210,7 +212,7 @@ tr.ok td:last-child {{ background: #d8f0dc; }} tr.at-risk td:last-child {{ backg
 </style></head><body>
 <h1>Scan plan for {e(part.name)}</h1>
 <p>{plan.robot_poses} robot poses{f' ({len(plan.poses)} scans: several exposures at a pose)' if plan.robot_poses != len(plan.poses) else ''}, coverage model <b>{e(plan.coverage_model)}</b>; {plan.candidates} candidates;
-solver {e(str(solver.get('status')))}, objective {_num(solver.get('objective'))}, bound {_num(solver.get('bound'))},
+solver {e(str(solver.get('status')))}{f" (<small>{e(status_meaning(solver.get('status')))}</small>)" if status_meaning(solver.get('status')) else ''}, objective {_num(solver.get('objective'))}, bound {_num(solver.get('bound'))},
 gap {_num(solver.get('gap'), '.0%')}{cut_line}, {solver.get('seconds_total', 0):.1f} s in all.
 Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>{f" ({len(plan.at_risk)} at risk: the simulation of these poses leaves them short)" if plan.ok and plan.at_risk else ''}.{robust_line}{setups_line}</p>
 {warn_line}<p class="legend"><span style="background:rgb{tuple(int(255 * c) for c in COVERED)}"></span>ROI covered

@@ -132,6 +132,30 @@ CORE_PER_STEP = 8
 WHOLE_MAX_CANDIDATES = 64
 
 
+#: What each status says of the plan's pose count, in words for the report.
+STATUS_MEANING = {
+    "optimal": "proved the fewest poses",
+    "exhaustive": "found by trying every plan of its size; the fewest poses where the gap is 0",
+    "core_optimal": ("the fewest poses among the core's candidates (the greedy's and their runners-up); the bound "
+                     "holds for all candidates, and the gap is what is left unproved, not what the plan loses"),
+    "time_limit": "HiGHS's best plan at its time limit; the gap is what is left unproved",
+    "greedy": "the greedy plan (improved by swaps): nothing better was found in time; the gap is what is left unproved",
+    "beam": "the beam search's plan, fewer poses than the set cover's",
+    "empty": "nothing to choose",
+    "infeasible": "no plan with one exposure set per pose meets every face",
+}
+
+
+def status_meaning(status: str) -> str:
+    """:data:`STATUS_MEANING` of a status, also of a compound one ("core_optimal, optimal by
+    exhaustive search"), "" for an unknown one."""
+    head = str(status).split(",")[0].strip()
+    text = STATUS_MEANING.get(head, "")
+    if "optimal by exhaustive search" in str(status):
+        text = "proved the fewest poses by an exhaustive search of the smaller plans"
+    return text
+
+
 @dataclass(frozen=True)
 class CoverResult:
     """A set-cover answer.
