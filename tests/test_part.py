@@ -274,9 +274,13 @@ def test_a_coarse_mesh_is_subdivided_when_asked_and_keeps_its_faces(tmp_path):
     with pytest.raises(PartError, match=r"box_m.ply: the mesh is 0.06 mm across.*metres \(60 mm\)"):
         load_part(tmp_path / "box_m.ply")
     # in inches (2.36 across): read, with a note that says what it would be in mm; none at 60 mm
-    from vpp.simulation.part import mesh_units_note
+    from vpp.simulation.part import mesh_notes
 
     write_mesh_ply(tmp_path / "box_in.ply", m.vertices / 25.4, m.faces, fid)
-    note = mesh_units_note(load_part(tmp_path / "box_in.ply"))
+    (note,) = mesh_notes(load_part(tmp_path / "box_in.ply"))
     assert "box_in.ply: the mesh is 2.36 mm across" in note and "inches it is 60 mm" in note
-    assert mesh_units_note(load_part(path)) is None
+    assert mesh_notes(load_part(path)) == [] and mesh_notes(fine) == []     # closed, subdivided closed
+    # a box missing one triangle: open, its 3 edges of one triangle counted
+    write_mesh_ply(tmp_path / "open.ply", m.vertices, m.faces[1:], fid[1:])
+    (note,) = mesh_notes(load_part(tmp_path / "open.ply"))
+    assert "open.ply: the mesh is open (3 edges belong to one triangle only)" in note

@@ -62,13 +62,12 @@ def _load_part(args, say):
 
     if not 0 < args.sharp_angle < 180:
         raise VppErrorArg(f"--sharp-angle must be in (0, 180) degrees, got {args.sharp_angle:g}")
-    from vpp.simulation.part import mesh_units_note
+    from vpp.simulation.part import mesh_notes
 
     part = load_part(args.part, edge_length=args.edge_length, chord_error=args.chord_error, progress=say,
                      max_triangles=args.max_triangles, subdivide_to=args.edge_length,
                      sharp_angle_deg=args.sharp_angle)
-    note = mesh_units_note(part)
-    if note:
+    for note in mesh_notes(part):
         print(f"note: {note}", file=sys.stderr)
     return part
 

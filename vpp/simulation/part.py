@@ -64,15 +64,25 @@ MIN_MESH_SIZE_MM = 1.0
 SMALL_MESH_NOTE_MM = 10.0
 
 
-def mesh_units_note(part: "Part") -> str | None:
-    """A note for a mesh (no unit in the file) under :data:`SMALL_MESH_NOTE_MM` across, else None."""
+def mesh_notes(part: "Part") -> list[str]:
+    """Notes on a part read from a mesh: under :data:`SMALL_MESH_NOTE_MM` across (a mesh carries
+    no unit: inches?), and open (edges of one triangle only: a surface export, or holes, through
+    which visibility and the simulation see inside)."""
     if part.source.lower().endswith((".step", ".stp")) or not part.n_triangles:
-        return None
+        return []
+    notes = []
     size = float(np.ptp(part.vertices, axis=0).max())
-    if size >= SMALL_MESH_NOTE_MM:
-        return None
-    return (f"{part.source}: the mesh is {size:.3g} mm across; a mesh carries no unit and is read in mm: "
-            f"if it is in inches it is {size * 25.4:.4g} mm, so export it in mm")
+    if size < SMALL_MESH_NOTE_MM:
+        notes.append(f"{part.source}: the mesh is {size:.3g} mm across; a mesh carries no unit and is read in mm: "
+                     f"if it is in inches it is {size * 25.4:.4g} mm, so export it in mm")
+    topology = _merge_coincident(part.vertices, part.triangles)
+    edges = np.sort(topology[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    open_edges = int(np.count_nonzero(counts == 1))
+    if open_edges:
+        notes.append(f"{part.source}: the mesh is open ({open_edges} edges belong to one triangle only): "
+                     "the scanner is simulated seeing through its holes; export a closed solid where it is one")
+    return notes
 STEP_SUFFIXES = (".step", ".stp")
 
 # gmsh's frontal mesher makes edges up to ~25 % longer than the size asked for; asking for less
