@@ -432,6 +432,29 @@ def test_coverage_matrix_in_worker_processes_equals_one_process(model):
         assert (one.astype(bool) > fov).nnz == 0
 
 
+def test_the_overview_numbers_the_poses_and_outlines_the_faces(box):
+    """The report's pictures: each robot pose numbered at its frustum (the scans of one pose
+    share a number range), and each CAD face outlined, so that faces of one colour and
+    orientation stay apart (the same box with one face id shows none of those lines)."""
+    from dataclasses import replace as dc_replace
+
+    from vpp.planning.report import overview_picture, pose_labels
+
+    scanner = Scanner.preset()
+    T1, T2 = np.eye(4), np.eye(4)
+    T1[:3, 3], T2[:3, 3] = [0, 0, -250], [40, 0, -250]
+    labels = pose_labels(scanner, [T1, T1.copy(), T2, T1])
+    assert [t for _, t in labels] == ["1,2,4", "3"]
+    assert [t for _, t in pose_labels(scanner, [T1, T1, T1, T2])] == ["1–3", "4"]
+    np.testing.assert_allclose(labels[1][0], [40, 0, -250 + scanner.measurement_volume.near])
+    grey = np.full((box.n_triangles, 3), 0.6)
+    faced = overview_picture(box, scanner, grey, [], size=(300, 200)).astype(int)
+    one = overview_picture(dc_replace(box, face_ids=np.ones(box.n_triangles, np.int64)), scanner, grey, [],
+                           size=(300, 200)).astype(int)
+    darker = (faced.sum(axis=2) < one.sum(axis=2) - 60).sum()
+    assert darker > 100, darker                      # the edges between the box's visible faces
+
+
 def test_the_overview_sees_a_placed_part_as_it_stands_on_the_table():
     """Laid on the face whose normal is -y (base +z = part +y), the overview's up is the part's +y
     and its viewpoint the base-frame one turned into the part's frame."""

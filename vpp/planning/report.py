@@ -64,14 +64,34 @@ def overview_picture(part: Part, scanner: Scanner, colors: np.ndarray, poses: li
     # Frame the part (the frusta run out of the picture where they must): the part fills about
     # half of it, so that its colours stay readable under the poses' lines.
     centre = 0.5 * (part.bounds[0] + part.bounds[1])
-    radius = 1.6 * float(np.linalg.norm(part.vertices - centre, axis=1).max())
+    radius = 1.3 * float(np.linalg.norm(part.vertices - centre, axis=1).max())
     d = np.asarray(direction, float)
     d /= np.linalg.norm(d)
     dist = 2.6 * radius
     view = look_at(centre + d * dist, centre, up)
     focal = 0.5 * min(size) / np.tan(np.arcsin(min(0.95, radius / dist)))
     lines = [line for T in poses for line in frustum_lines(scanner, T)]
-    return render_view(part, view, colors, focal, size, lines)
+    return render_view(part, view, colors, focal, size, lines, pose_labels(scanner, poses))
+
+
+def pose_labels(scanner: Scanner, poses: list[np.ndarray]) -> list[tuple[np.ndarray, str]]:
+    """Each pose numbered as in the report's table (its scanning order) at the centre of its
+    frustum's near rectangle; the scans of one robot pose at several exposures share a label
+    ("1–3")."""
+    labels: list[tuple[np.ndarray, str]] = []
+    spots: list[tuple[np.ndarray, list[int]]] = []
+    for k, T in enumerate(poses, 1):
+        T = np.asarray(T, float)
+        same = next((s for s in spots if np.allclose(s[0], T, atol=1e-6)), None)
+        if same is None:
+            spots.append((T, [k]))
+        else:
+            same[1].append(k)
+    for T, ks in spots:
+        near = T[:3, :3] @ np.array([0.0, 0.0, scanner.measurement_volume.near]) + T[:3, 3]
+        labels.append((near, str(ks[0]) if len(ks) == 1 else f"{ks[0]}–{ks[-1]}" if ks == list(range(ks[0], ks[-1] + 1))
+                       else ",".join(map(str, ks))))
+    return labels
 
 
 def _png(img: np.ndarray) -> bytes:

@@ -21,11 +21,13 @@ BACKGROUND = np.array([0.96, 0.96, 0.97])
 
 
 def render_view(part: Part, T_part_view: np.ndarray, colors: np.ndarray, focal_px: float,
-                size: tuple[int, int], extra_lines: list[np.ndarray] | None = None) -> np.ndarray:
+                size: tuple[int, int], extra_lines: list[np.ndarray] | None = None,
+                labels: list[tuple[np.ndarray, str]] | None = None) -> np.ndarray:
     """(H, W, 3) uint8 image of ``part`` with per-triangle ``colors`` (T, 3) in 0–1.
 
     ``T_part_view`` is the viewpoint's pose (OpenCV axes: +z forward, +y down); ``focal_px`` its
-    focal length; ``extra_lines`` polylines (K, 3) in the part frame drawn in dark grey.
+    focal length; ``extra_lines`` polylines (K, 3) in the part frame drawn in dark grey;
+    ``labels`` (point (3,) in the part frame, text) written at the point, kept inside the image.
     """
     w, h = size
     uu, vv = np.meshgrid(np.arange(w) - (w - 1) / 2, np.arange(h) - (h - 1) / 2)
@@ -39,7 +41,18 @@ def render_view(part: Part, T_part_view: np.ndarray, colors: np.ndarray, focal_p
     tri = hits.tri[hit]
     shade = 0.35 + 0.65 * np.abs(np.einsum("ij,ij->i", part.normals[tri], d[hit]))
     img[hit] = np.asarray(colors, float)[tri] * shade[:, None]
-    img = (np.clip(img, 0, 1) * 255).astype(np.uint8).reshape(h, w, 3)
+    # each CAD face outlined (where neighbouring pixels show different faces, or the background):
+    # faces of one orientation and colour, a top and a pocket floor, stay apart
+    fid = np.full(w * h, -1, np.int64)
+    fid[hit] = part.face_ids[tri]
+    fid = fid.reshape(h, w)
+    edge = np.zeros((h, w), bool)
+    edge[:, :-1] |= fid[:, :-1] != fid[:, 1:]
+    edge[:-1, :] |= fid[:-1, :] != fid[1:, :]
+    edge &= fid >= 0
+    img = img.reshape(h, w, 3)
+    img[edge] *= 0.45
+    img = (np.clip(img, 0, 1) * 255).astype(np.uint8)
     if extra_lines:
         from PIL import Image, ImageDraw
 
@@ -57,6 +70,23 @@ def render_view(part: Part, T_part_view: np.ndarray, colors: np.ndarray, focal_p
             draw.line([tuple(p) for p in px], fill=255, width=1)
         mask = (np.asarray(layer) > 0) & ~hit.reshape(h, w)
         img[mask] = (60, 60, 70)
+    if labels:
+        from PIL import Image, ImageDraw
+
+        pil = Image.fromarray(img)
+        draw = ImageDraw.Draw(pil)
+        inv = np.linalg.inv(T_part_view)
+        for point, text in labels:
+            q = np.asarray(point, float) @ inv[:3, :3].T + inv[:3, 3]
+            if q[2] <= 1e-6:
+                continue
+            x, y = q[:2] / q[2] * focal_px + [(w - 1) / 2, (h - 1) / 2]
+            box = draw.textbbox((0, 0), text)
+            tw, th = box[2] - box[0] + 6, box[3] - box[1] + 6
+            x0, y0 = int(np.clip(x - tw / 2, 1, w - tw - 1)), int(np.clip(y - th / 2, 1, h - th - 1))
+            draw.rectangle([x0, y0, x0 + tw, y0 + th], fill=(255, 255, 255), outline=(60, 60, 70))
+            draw.text((x0 + 3 - box[0], y0 + 3 - box[1]), text, fill=(20, 20, 20))
+        img = np.asarray(pil)
     return img
 
 
