@@ -71,17 +71,18 @@ def test_nearest_triangle_equals_brute_force(stair, rng):
         centres = corners.mean(axis=1)
         pts = np.concatenate([centres[rng.choice(len(tris), 300)] + rng.normal(0, s_, (300, 3))
                               for s_ in (0.01, 0.5, 1.5, 4.0)])
-        d, tri = MeshDistance(verts, tris).nearest(pts, 2.0)
         want = np.empty(len(pts))
         for i, p in enumerate(pts):
             q = closest_point_on_triangles(np.tile(p, (len(tris), 1)), corners[:, 0], corners[:, 1], corners[:, 2])
             want[i] = np.linalg.norm(q - p, axis=1).min()
-        near = want <= 2.0
-        assert near.sum() > 600 and (~near).sum() > 50
-        assert np.array_equal(np.isfinite(d), near) and np.all(tri[~near] == -1)
-        assert np.allclose(d[near], want[near], rtol=0, atol=1e-12)
-        q = closest_point_on_triangles(pts[near], *corners[tri[near]].transpose(1, 0, 2))
-        assert np.allclose(np.linalg.norm(q - pts[near], axis=1), want[near], atol=1e-12)   # tri is that one
+        for radius in (2.0, 10.0):
+            d, tri = MeshDistance(verts, tris).nearest(pts, radius)
+            near = want <= radius
+            assert near.sum() > 600 and (radius > 2 or (~near).sum() > 50)
+            assert np.array_equal(np.isfinite(d), near) and np.all(tri[~near] == -1)
+            assert np.allclose(d[near], want[near], rtol=0, atol=1e-12)
+            q = closest_point_on_triangles(pts[near], *corners[tri[near]].transpose(1, 0, 2))
+            assert np.allclose(np.linalg.norm(q - pts[near], axis=1), want[near], atol=1e-12)   # tri is that one
 
 
 def test_icp_recovers_a_known_pose_error(stair, rng):

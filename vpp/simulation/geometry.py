@@ -97,15 +97,16 @@ class MeshDistance:
         # undecided: all k found (more may lie within reach) and the k-th not beyond best + reach
         unsure = np.flatnonzero(ok[:, -1] & (dc[:, -1] < np.minimum(best, radius) + self.reach))
         if len(unsure):
-            b, t = self._nearest_in_balls(points[unsure], radius)
+            # the nearest lies no further than the best found: each ball that far plus reach
+            b, t = self._nearest_in_balls(points[unsure], np.minimum(best[unsure], radius))
             best[unsure], tri[unsure] = b, t
         far = best > radius
         best[far], tri[far] = np.inf, -1
         return best, tri
 
-    def _nearest_in_balls(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    def _nearest_in_balls(self, points: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`nearest` by examining every triangle whose barycentre lies within
-        ``radius`` + reach of each point."""
+        ``radius`` (a number, or one per point) + reach of each point."""
         n = len(points)
         best = np.full(n, np.inf)
         tri = np.full(n, -1, np.int64)
@@ -122,7 +123,7 @@ class MeshDistance:
         first = np.ones(len(order), bool)
         first[1:] = owner[order][1:] != owner[order][:-1]
         sel = order[first]
-        keep = d[sel] <= radius
+        keep = d[sel] <= np.broadcast_to(np.asarray(radius, float), (n,))[owner[sel]]
         best[owner[sel][keep]] = d[sel][keep]
         tri[owner[sel][keep]] = cand[sel][keep]
         return best, tri
