@@ -274,6 +274,7 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
     always feasible for the whole problem, never worse than greedy, and optimal when it says so."""
     import vpp.planning.setcover as S
 
+    milp_orig = S.milp
     monkeypatch.setattr(S, "CORE_FIRST_ELEMENTS", 0)
     monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)      # the core's plan is the answer
     monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)   # however few the candidates
@@ -298,6 +299,16 @@ def test_core_solution_is_feasible_and_between_optimum_and_greedy(rng, monkeypat
         A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
         r = solve(A, areas, groups, time_limit=10)
         assert len(r.chosen) == len(brute_force(A, areas, groups)) and r.status in ("optimal", "empty"), trial
+    # a whole model too large for HiGHS to keep its time limit: the core's plan, not searched further
+    monkeypatch.setattr(S, "WHOLE_MAX_NNZ", 0)
+    milps = []
+    monkeypatch.setattr(S, "milp", lambda *a, **k: milps.append(1) or milp_orig(*a, **k))
+    for trial in range(10):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
+        r = solve(A, areas, groups, time_limit=10)
+        assert r.feasible and r.status in ("core_optimal", "optimal", "greedy", "empty"), (trial, r.status)
+    assert len(milps) <= 10                  # at most the core's one each, never the whole model's
+    monkeypatch.setattr(S, "WHOLE_MAX_NNZ", 2_000_000)
     monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)
     monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 10 ** 9)
     for trial in range(15):

@@ -130,6 +130,10 @@ CORE_PER_STEP = 8
 #: 24 views at their four exposures, 107 515 elements): the whole model proved optimal in 9 s,
 #: 29 s for the whole solve beside a benchmark job.
 WHOLE_MAX_CANDIDATES = 64
+#: Link non-zeros above which the whole model is not searched after the core has a plan: HiGHS
+#: overruns its time limit there (measured: the Pocket's learned matrix at 1 mm, 800 candidates,
+#: 4.7 M non-zeros without presolve: 157 s against a 57 s limit, nothing found).
+WHOLE_MAX_NNZ = 2_000_000
 
 
 #: What each status says of the plan's pose count, in words for the report.
@@ -619,6 +623,8 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             best, best_status = _cheaper_swaps(model, found[0], c_x, labels), "exhaustive"
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         if model.B.shape[1] > CORE_MIN_ELEMENTS and n_c > WHOLE_MAX_CANDIDATES:
+            return finish(best, best_status, area_bound)
+        if best_ok and Bt[:, cand].nnz > WHOLE_MAX_NNZ:
             return finish(best, best_status, area_bound)
 
     # the whole model: only plans with fewer poses than the best so far are searched
