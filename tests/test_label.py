@@ -96,6 +96,37 @@ def test_icp_recovers_a_known_pose_error(stair, rng):
     assert_close(back, pts, atol=0.01, what="registered point")
 
 
+def test_a_recording_millimetres_off_its_nominal_pose_is_registered_coarse_to_fine(stair):
+    """A recording whose config pose is 3 mm off (a hand–eye calibration error): the fine ICP
+    (2 mm reach, pairs beyond 3× the median residual left out) leaves it off, since most points
+    already lie on their planes; a recording made elsewhere is then registered coarse to fine and
+    labelled as the recording at its true pose is."""
+    from vpp.coverage.register import icp
+    from vpp.simulation.geometry import MeshDistance
+    from vpp.simulation.linalg import transform
+
+    scanner = small_scanner()
+    cfg = ScanConfig.load(EXAMPLES / "stair" / "config.json")
+    scan = VirtualScanner(scanner, seed=0, scale=0.5).scan(stair, cfg).recording()
+    _, want, _ = label_recording(stair, scanner, scan)
+    md = MeshDistance(stair.vertices, stair.triangles)
+    for shift in ([0.0, 3.0, 0.0], [0.0, 0.0, 3.0]):
+        T = cfg.T_part_scanner.copy()
+        T[:3, 3] += shift
+        off = Recording(ScanConfig(T, cfg.exposure_us), scan.points, source="off")
+        pts = off.points_in_part()
+        fine = icp(stair, pts, distance=md)
+        left = np.mean(md.nearest(transform(pts, fine.T), 0.3)[1] >= 0)
+        _, got, reg = label_recording(stair, scanner, off)
+        on = np.mean(md.nearest(transform(pts, reg.T), 0.3)[1] >= 0)
+        assert left < 0.95 and on > 0.98, (shift, left, on)
+        # the error across the shift undone (a slide along faces that show none stays unobservable)
+        along = (transform(pts, reg.T) - cfg.to_part(scan.points)) @ (np.array(shift) / 3.0)
+        assert (got == want).mean() > 0.99 and got.sum() >= 0.97 * want.sum(), shift
+        assert abs(np.median((pts - cfg.to_part(scan.points)) @ (np.array(shift) / 3.0))) > 2.9
+        assert abs(np.median(along)) < 0.5, (shift, np.median(along))
+
+
 def test_label_a_simulated_recording(stair):
     scanner = small_scanner()
     cfg = ScanConfig.load(EXAMPLES / "stair" / "config.json")

@@ -118,10 +118,14 @@ def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: st
     None when ``strict=False`` and the points do not overlap the part (see :func:`label_recording`;
     ``distance``: a :class:`vpp.coverage.register.MeshDistance` of the part to reuse; ICP runs on
     ``max_points`` of the points, drawn at random)."""
-    from vpp.coverage.register import icp
+    from vpp.coverage.register import icp, icp_coarse_to_fine
     from vpp.errors import RecordingError
 
-    reg = icp(part, pts, distance=distance, max_points=max_points)
+    # a recording made elsewhere (``strict``) may miss its nominal pose by millimetres (a
+    # hand–eye calibration off): coarse to fine where the fine ICP leaves points off the surface;
+    # the twin's own scans miss by under a millimetre, the fine ICP's reach
+    reg = (icp_coarse_to_fine(part, pts, distance=distance, max_points=max_points) if strict else
+           icp(part, pts, distance=distance, max_points=max_points))
     # Points off the part (the table, fixtures) are normal; a recording none of whose points lie
     # near the part at the nominal pose is not of this part, or not at this pose.
     if reg.inliers * min(len(pts), max_points) < min(50, 0.5 * len(pts)):

@@ -61,8 +61,11 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 
 def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int = 60,
         tol: float = 1e-4, max_points: int = 20000, seed: int = 0,
-        distance: MeshDistance | None = None) -> Registration:
-    """Register ``points`` (N, 3, part frame at the nominal pose) to the mesh (see module doc)."""
+        distance: MeshDistance | None = None, trim: float | None = 3.0, damping: float = DAMPING) -> Registration:
+    """Register ``points`` (N, 3, part frame at the nominal pose) to the mesh (see module doc);
+    ``trim``: pairs beyond that many times the median residual are left out (None: none, every
+    pair within ``max_dist`` counts: a coarse pass, where most points may already lie on their
+    planes and the few that show the error lie far beyond that median)."""
     pts = np.asarray(points, float)
     if len(pts) > max_points:
         pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
@@ -80,13 +83,13 @@ def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int =
         q = closest_point_on_triangles(p[ok], c[:, 0], c[:, 1], c[:, 2])
         n = part.normals[tri[ok]]
         r = np.einsum("ij,ij->i", q - p[ok], n)
-        keep = np.abs(r) <= max(3.0 * np.median(np.abs(r)), 1e-4)
+        keep = np.abs(r) <= (max(trim * np.median(np.abs(r)), 1e-4) if trim is not None else np.inf)
         A = np.concatenate([np.cross(p[ok][keep], n[keep]), n[keep]], axis=1)
         b = r[keep]
         # Damped normal equations: directions the surface does not constrain (sliding along a
         # plane) stay where the nominal pose put them instead of drifting with the noise.
         AtA = A.T @ A
-        x = np.linalg.solve(AtA + DAMPING * np.trace(AtA) / 6 * np.eye(6), A.T @ b)
+        x = np.linalg.solve(AtA + damping * np.trace(AtA) / 6 * np.eye(6), A.T @ b)
         step = np.eye(4)
         step[:3, :3] = _rodrigues(x[:3])
         step[:3, 3] = x[3:]
@@ -98,3 +101,48 @@ def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int =
             converged = True
             break
     return Registration(T, rms, inl, it, converged)
+
+
+#: A registration leaving under this share of the points within ε_d of the surface is tried again
+#: coarse to fine (:func:`icp_coarse_to_fine`).
+COARSE_BELOW = 0.95
+#: The coarse pass's reach (mm): a robot's hand–eye error of a few millimetres.
+COARSE_MM = 8.0
+COARSE_ITERATIONS = 60
+#: the coarse pass's damping: the faces across a pose error may hold few of the points, and the
+#: fine pass's damping would hold the fit back along that direction for many iterations
+COARSE_DAMPING = 1e-6
+#: points the coarse pass registers (drawn from the fine pass's)
+COARSE_POINTS = 5000
+
+
+def on_surface_share(distance: MeshDistance, points: np.ndarray, T: np.ndarray, eps_mm: float = 0.3) -> float:
+    """Share of ``points`` that ``T`` puts within ``eps_mm`` of the mesh."""
+    return float((distance.nearest(transform(points, T), eps_mm)[1] >= 0).mean()) if len(points) else 0.0
+
+
+def icp_coarse_to_fine(part: Part, points: np.ndarray, max_points: int = 20000, seed: int = 0,
+                       distance: MeshDistance | None = None) -> Registration:
+    """:func:`icp`, and where it leaves under :data:`COARSE_BELOW` of the points within 0.3 mm of
+    the surface, a coarse pass as well (pairs within :data:`COARSE_MM`, none trimmed by the
+    median: most points may lie on their planes already, sliding, while the few that show a
+    pose error of millimetres, on the faces across it, lie far beyond the median residual), then
+    the fine pass from there; the one that puts more points on the surface is kept (by at least
+    one point in a hundred: off-part points, a table, clamps, keep the fine one's share low
+    either way)."""
+    md = distance or MeshDistance(part.vertices, part.triangles)
+    pts = np.asarray(points, float)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
+    fine = icp(part, pts, max_points=max_points, seed=seed, distance=md)
+    score = on_surface_share(md, pts, fine.T)
+    if score >= COARSE_BELOW or len(pts) < 6:
+        return fine
+    coarse = icp(part, pts, max_dist=COARSE_MM, iterations=COARSE_ITERATIONS, max_points=COARSE_POINTS, seed=seed,
+                 distance=md, trim=None, damping=COARSE_DAMPING)
+    again = icp(part, transform(pts, coarse.T), max_points=max_points, seed=seed, distance=md)
+    T = again.T @ coarse.T
+    if on_surface_share(md, pts, T) < score + 0.01:
+        return fine
+    return Registration(T, again.rms, again.inliers, fine.iterations + coarse.iterations + again.iterations,
+                        again.converged)
