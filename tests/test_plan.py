@@ -445,7 +445,7 @@ def test_the_overview_numbers_the_poses_and_outlines_the_faces(box):
     T1[:3, 3], T2[:3, 3] = [0, 0, -250], [40, 0, -250]
     labels = pose_labels(scanner, [T1, T1.copy(), T2, T1])
     assert [t for _, t in labels] == ["1,2,4", "3"]
-    assert [t for _, t in pose_labels(scanner, [T1, T1, T1, T2])] == ["1–3", "4"]
+    assert [t for _, t in pose_labels(scanner, [T1, T1, T1, T2])] == ["1-3", "4"]
     np.testing.assert_allclose(labels[1][0], [40, 0, -250 + scanner.measurement_volume.near])
     grey = np.full((box.n_triangles, 3), 0.6)
     faced = overview_picture(box, scanner, grey, [], size=(300, 200)).astype(int)

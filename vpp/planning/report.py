@@ -77,7 +77,7 @@ def overview_picture(part: Part, scanner: Scanner, colors: np.ndarray, poses: li
 def pose_labels(scanner: Scanner, poses: list[np.ndarray]) -> list[tuple[np.ndarray, str]]:
     """Each pose numbered as in the report's table (its scanning order) at the centre of its
     frustum's near rectangle; the scans of one robot pose at several exposures share a label
-    ("1–3")."""
+    ("1-3": the picture font has no en dash)."""
     labels: list[tuple[np.ndarray, str]] = []
     spots: list[tuple[np.ndarray, list[int]]] = []
     for k, T in enumerate(poses, 1):
@@ -89,7 +89,7 @@ def pose_labels(scanner: Scanner, poses: list[np.ndarray]) -> list[tuple[np.ndar
             same[1].append(k)
     for T, ks in spots:
         near = T[:3, :3] @ np.array([0.0, 0.0, scanner.measurement_volume.near]) + T[:3, 3]
-        labels.append((near, str(ks[0]) if len(ks) == 1 else f"{ks[0]}–{ks[-1]}" if ks == list(range(ks[0], ks[-1] + 1))
+        labels.append((near, str(ks[0]) if len(ks) == 1 else f"{ks[0]}-{ks[-1]}" if ks == list(range(ks[0], ks[-1] + 1))
                        else ",".join(map(str, ks))))
     return labels
 
