@@ -148,10 +148,24 @@ def cmd_visible(args) -> int:
     return 0
 
 
+#: coverage pictures: covered, visible and not covered, not visible
+COVERED_RGB, MISSED_RGB, HIDDEN_RGB = (0.20, 0.62, 0.85), (0.93, 0.55, 0.25), (0.72, 0.72, 0.74)
+
+
+def _coverage_picture(part, scanner, config, covered, visible, path, title: str, names: tuple[str, str]) -> None:
+    """A PNG of the part seen from the scanner, coloured covered / visible and not covered / not
+    visible, the first two named by ``names``."""
+    from vpp.simulation.picture import picture_from_scanner
+
+    colors = np.select([covered[:, None], visible[:, None]], [np.array(COVERED_RGB), np.array(MISSED_RGB)],
+                       np.array(HIDDEN_RGB))
+    picture_from_scanner(part, scanner, config, colors, path, title=title,
+                         legend=[(names[0], COVERED_RGB), (names[1], MISSED_RGB), ("not visible", HIDDEN_RGB)])
+
+
 def cmd_simulate(args) -> int:
     from vpp.outdir import staged_output
     from vpp.simulation.config import ScanConfig
-    from vpp.simulation.picture import picture_from_scanner
     from vpp.simulation.terms import load_terms
     from vpp.simulation.virtual import VirtualScanner
 
@@ -200,15 +214,10 @@ def cmd_simulate(args) -> int:
         part.save_ply(out / "mesh.ply")
         np.save(out / "visible.npy", vis)
         np.save(out / "covered.npy", cov)
-        colors = np.select([cov[:, None], vis[:, None]], [np.array([0.20, 0.62, 0.85]), np.array([0.93, 0.55, 0.25])],
-                           np.array([0.72, 0.72, 0.74]))
         frac = part.areas[cov & vis].sum() / max(part.areas[vis].sum(), 1e-300)
-        picture_from_scanner(part, scanner, config, colors, out / "coverage.png",
-                             title=f"{part.name}: {frac:.1%} of the visible area acquired "
-                                   f"({len(scan.points)} points)",
-                             legend=[("acquired (point within 0.3 mm)", (0.2, 0.62, 0.85)),
-                                     ("visible, not acquired", (0.93, 0.55, 0.25)),
-                                     ("not visible", (0.72, 0.72, 0.74))])
+        _coverage_picture(part, scanner, config, cov, vis, out / "coverage.png",
+                          f"{part.name}: {frac:.1%} of the visible area acquired ({len(scan.points)} points)",
+                          ("acquired (point within 0.3 mm)", "visible, not acquired"))
     say(f"wrote {args.out}")
     return 0
 
@@ -472,7 +481,6 @@ def cmd_evaluate(args) -> int:
 
 def cmd_predict(args) -> int:
     from vpp.coverage.predict import _load, predict, prediction_summary, saturated_triangles
-    from vpp.simulation.picture import picture_from_scanner
     from vpp.outdir import staged_output
     from vpp.simulation.config import ScanConfig
 
@@ -495,14 +503,10 @@ def cmd_predict(args) -> int:
         np.save(out / "probability.npy", prob.astype(np.float32))
         part.save_ply(out / "mesh.ply")
         (out / "prediction.json").write_text(json.dumps(summary, indent=2) + "\n")
-        colors = np.select([cov[:, None], vis[:, None]], [np.array([0.20, 0.62, 0.85]), np.array([0.93, 0.55, 0.25])],
-                           np.array([0.72, 0.72, 0.74]))
-        picture_from_scanner(part, scanner, config, colors, out / "coverage.png",
-                             title=f"{part.name}: {summary['predicted_covered_share']:.1%} of the visible area "
-                                   f"predicted covered at {config.exposure_us:g} us ({summary['model']} model)",
-                             legend=[("predicted covered", (0.2, 0.62, 0.85)),
-                                     ("visible, predicted not covered", (0.93, 0.55, 0.25)),
-                                     ("not visible", (0.72, 0.72, 0.74))])
+        _coverage_picture(part, scanner, config, cov, vis, out / "coverage.png",
+                          f"{part.name}: {summary['predicted_covered_share']:.1%} of the visible area predicted "
+                          f"covered at {config.exposure_us:g} us ({summary['model']} model)",
+                          ("predicted covered", "visible, predicted not covered"))
     for note in summary["notes"]:
         print(f"note: {note}", file=sys.stderr)
     say(f"{cov.sum()} of {vis.sum()} visible triangles predicted covered "

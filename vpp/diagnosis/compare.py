@@ -49,7 +49,7 @@ import numpy as np
 from vpp.coverage.label import EPS_D_MM, covered_triangles
 from vpp.coverage.register import Registration, icp
 from vpp.simulation.config import ScanConfig
-from vpp.simulation.geometry import MeshDistance, closest_point_on_triangles
+from vpp.simulation.geometry import MeshDistance, closest_point_on_triangles, nearest_of_pairs
 from vpp.simulation.linalg import transform
 from vpp.simulation.part import Part
 from vpp.simulation.scanner import Scanner
@@ -108,19 +108,9 @@ class NearestTriangles(MeshDistance):
         cand = np.asarray(cand).reshape(n, -1)
         ok = cand < len(self.centres)
         owner = np.repeat(np.arange(n), ok.sum(axis=1))
-        cand = cand[ok]
-        if len(cand) == 0:
-            return best, tri
-        c = self.corners[cand]
-        q = closest_point_on_triangles(points[owner], c[:, 0], c[:, 1], c[:, 2])
-        d = np.linalg.norm(q - points[owner], axis=1)
-        order = np.lexsort((d, owner))
-        first = np.ones(len(order), bool)
-        first[1:] = owner[order][1:] != owner[order][:-1]
-        sel = order[first]
-        keep = d[sel] <= radius
-        best[owner[sel][keep]] = d[sel][keep]
-        tri[owner[sel][keep]] = cand[sel][keep]
+        best, tri = nearest_of_pairs(points, owner, cand[ok], self.corners, n)
+        far = best > radius
+        best[far], tri[far] = np.inf, -1
         return best, tri
 
 

@@ -51,6 +51,27 @@ def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: n
     return out
 
 
+def nearest_of_pairs(points: np.ndarray, owner: np.ndarray, cand: np.ndarray, corners: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(dist (n,), tri (n,)): for each point, the nearest of its candidate triangles, the pairs
+    (``owner[j]``, ``cand[j]``) of point and triangle index (``corners`` (T, 3, 3)); inf and -1
+    for a point with none."""
+    best = np.full(n, np.inf)
+    tri = np.full(n, -1, np.int64)
+    if len(cand) == 0:
+        return best, tri
+    c = corners[cand]
+    q = closest_point_on_triangles(points[owner], c[:, 0], c[:, 1], c[:, 2])
+    d = np.linalg.norm(q - points[owner], axis=1)
+    order = np.lexsort((d, owner))
+    first = np.ones(len(order), bool)
+    first[1:] = owner[order][1:] != owner[order][:-1]
+    sel = order[first]
+    best[owner[sel]] = d[sel]
+    tri[owner[sel]] = cand[sel]
+    return best, tri
+
+
 class MeshDistance:
     """Nearest-triangle queries against one triangle mesh (vertices (V, 3), triangles (T, 3))."""
 
@@ -84,16 +105,7 @@ class MeshDistance:
         ok = cand < len(self.centres)
         owner = np.repeat(np.arange(n), ok.sum(axis=1))
         cand = cand[ok]
-        if len(cand):
-            c = self.corners[cand]
-            q = closest_point_on_triangles(points[owner], c[:, 0], c[:, 1], c[:, 2])
-            d = np.linalg.norm(q - points[owner], axis=1)
-            order = np.lexsort((d, owner))
-            first = np.ones(len(order), bool)
-            first[1:] = owner[order][1:] != owner[order][:-1]
-            sel = order[first]
-            best[owner[sel]] = d[sel]
-            tri[owner[sel]] = cand[sel]
+        best, tri = nearest_of_pairs(points, owner, cand, self.corners, n)
         # undecided: all k found (more may lie within reach) and the k-th not beyond best + reach
         unsure = np.flatnonzero(ok[:, -1] & (dc[:, -1] < np.minimum(best, radius) + self.reach))
         if len(unsure):
@@ -116,16 +128,9 @@ class MeshDistance:
             return best, tri
         owner = np.repeat(np.arange(n), counts)
         cand = np.fromiter((i for x in lists for i in x), np.int64, counts.sum())
-        c = self.corners[cand]
-        q = closest_point_on_triangles(points[owner], c[:, 0], c[:, 1], c[:, 2])
-        d = np.linalg.norm(q - points[owner], axis=1)
-        order = np.lexsort((d, owner))
-        first = np.ones(len(order), bool)
-        first[1:] = owner[order][1:] != owner[order][:-1]
-        sel = order[first]
-        keep = d[sel] <= np.broadcast_to(np.asarray(radius, float), (n,))[owner[sel]]
-        best[owner[sel][keep]] = d[sel][keep]
-        tri[owner[sel][keep]] = cand[sel][keep]
+        best, tri = nearest_of_pairs(points, owner, cand, self.corners, n)
+        far = best > np.broadcast_to(np.asarray(radius, float), (n,))
+        best[far], tri[far] = np.inf, -1
         return best, tri
 
     def distance(self, points: np.ndarray, radius: float = 5.0) -> np.ndarray:
