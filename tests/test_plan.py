@@ -241,6 +241,18 @@ def test_library_call(box, tmp_path):
     d = p.to_dict()
     assert all(len(q["joints_deg"]) == 6 for q in d["poses"]) and "part_in_base" in d["solver"]
     assert d["inputs"]["roi"].startswith("sha256:")
+    # and writes what the command writes: plan.json (the plan's own dict), report.html, pictures
+    p.write(tmp_path / "out")
+    assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["coverage.png", "coverage_back.png", "plan.json",
+                                                                  "report.html"]
+    assert json.loads((tmp_path / "out" / "plan.json").read_text()) == json.loads(json.dumps(d))
+    assert "top" in (tmp_path / "out" / "report.html").read_text()
+    from vpp.planning.plan import plan as plain_plan
+
+    with pytest.raises(ValueError, match="Plan.write needs the part"):
+        plain_plan(box, parse_roi(json.loads(roi.read_text()), box), Scanner.preset(), coverage="fov",
+                   candidate_options=OPTS).write(tmp_path / "none")
+    assert not (tmp_path / "none").exists()
     # no robot when asked (None or False), and the roi.json content as a dict
     free = vpp.plan(box, json.loads(roi.read_text()), coverage="fov", candidate_options=OPTS, seed=3, robot=False)
     assert free.ok and all("joints_deg" not in q for q in free.to_dict()["poses"])

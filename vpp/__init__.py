@@ -33,7 +33,8 @@ def plan(part, roi, scanner=None, **options):
     part (:func:`vpp.planning.setups.plan_setups`, ``vpp plan --setups``). The files given as
     paths are recorded by their hashes in the plan's ``inputs``, as the command does. Returns a
     :class:`vpp.planning.plan.Plan`; its ``save(path)`` writes plan.json (and with several setups
-    ``setup_plans`` holds each setup's own plan).
+    ``setup_plans`` holds each setup's own plan), and its ``write(out_dir)`` what ``vpp plan
+    --out`` writes: plan.json, report.html and its pictures.
     """
     from pathlib import Path
 
@@ -128,5 +129,9 @@ def plan(part, roi, scanner=None, **options):
     if setups > 1:
         from vpp.planning.setups import plan_setups
 
-        return plan_setups(part, roi, scanner, robot=robot, max_setups=setups, **options)
-    return _plan(part, roi, scanner, robot=robot, **options)
+        result = plan_setups(part, roi, scanner, robot=robot, max_setups=setups, **options)
+    else:
+        result = _plan(part, roi, scanner, robot=robot, **options)
+    # what Plan.write needs to write the command's outputs (report.html and its pictures)
+    result.context.update(part=part, scanner=scanner, roi_mask=roi.mask(part))
+    return result

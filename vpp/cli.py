@@ -223,9 +223,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from vpp.outdir import staged_output
     from vpp.planning.plan import file_hash, plan
-    from vpp.planning.report import write_report
+    from vpp.planning.report import write_plan
     from vpp.planning.roi import load_roi
 
     say = _progress(args.quiet)
@@ -286,13 +285,7 @@ def cmd_plan(args) -> int:
                              choose_first=args.part_up == "auto", **options)
     else:
         result = plan(part, roi, scanner, robot=robot, **options)
-    with staged_output(args.out, replaces=("setup-*",)) as out:
-        result.save(out / "plan.json")
-        write_report(out, part, scanner, result, roi.mask(part))
-        for k, sub in enumerate(result.setup_plans, 1):   # each setup's own plan, for the robot cell
-            (out / f"setup-{k}").mkdir()
-            sub.save(out / f"setup-{k}" / "plan.json")
-            write_report(out / f"setup-{k}", part, scanner, sub, roi.mask(part))
+    write_plan(args.out, part, scanner, result, roi.mask(part))
     import re
 
     warned = [re.sub(r"^setup \d+: ", "", w) for w in result.solver.get("warnings", [])]

@@ -99,6 +99,8 @@ class Plan:
     covered: dict[str, np.ndarray] = field(default_factory=dict)  # model → (T,) bool union
     candidates: int = 0
     setup_plans: list["Plan"] = field(default_factory=list)  # a plan over setups: each setup's own
+    #: what :meth:`write` needs beside the plan (``vpp.plan`` keeps it): the part, scanner, ROI mask
+    context: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __repr__(self) -> str:
         from collections import Counter
@@ -131,6 +133,17 @@ class Plan:
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    def write(self, out_dir: str | Path) -> None:
+        """Write what ``vpp plan --out`` writes (plan.json, report.html, its pictures, each
+        setup's in ``setup-K/``) into ``out_dir``, whole or not at all; for a plan made by
+        ``vpp.plan``, which keeps the part, scanner and ROI it was made for."""
+        from vpp.planning.report import write_plan
+
+        if not {"part", "scanner", "roi_mask"} <= set(self.context):
+            raise ValueError("Plan.write needs the part, scanner and ROI the plan was made for: plan with vpp.plan, "
+                             "or call vpp.planning.report.write_plan(out_dir, part, scanner, plan, roi_mask)")
+        write_plan(out_dir, self.context["part"], self.context["scanner"], self, self.context["roi_mask"])
 
     @classmethod
     def load(cls, path: str | Path) -> "Plan":

@@ -108,6 +108,21 @@ def _placed_as(setup: dict) -> str:
     return f"{setup['part_up']} axis up" + (f", turned {turn:g}°" if turn else "")
 
 
+def write_plan(out: str | Path, part: Part, scanner: Scanner, plan, roi_mask: np.ndarray) -> None:
+    """What ``vpp plan`` writes into ``out``: plan.json, report.html and its pictures, and with
+    several setups each setup's own in ``setup-K/``; written whole or not at all (a staging
+    folder), an earlier run's ``setup-K/`` that this plan lacks removed."""
+    from vpp.outdir import staged_output
+
+    with staged_output(out, replaces=("setup-*",)) as stage:
+        plan.save(stage / "plan.json")
+        write_report(stage, part, scanner, plan, roi_mask)
+        for k, sub in enumerate(plan.setup_plans, 1):   # each setup's own plan, for the robot cell
+            (stage / f"setup-{k}").mkdir()
+            sub.save(stage / f"setup-{k}" / "plan.json")
+            write_report(stage / f"setup-{k}", part, scanner, sub, roi_mask)
+
+
 def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_mask: np.ndarray) -> list[str]:
     """Write report.html, coverage.png and coverage_back.png (the part from the other side) into
     ``out_dir``; returns the files written."""
