@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vpp.coverage.label import EPS_D_MM, covered_triangles
-from vpp.coverage.register import Registration, icp
+from vpp.coverage.register import Registration, icp_coarse_to_fine
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.geometry import MeshDistance, closest_point_on_triangles, nearest_of_pairs
 from vpp.simulation.linalg import transform
@@ -193,7 +193,9 @@ class Comparator:
         pts = config.to_part(np.asarray(points_scanner, float).reshape(-1, 3))
         reg = None
         if register and len(pts) >= 6:
-            reg = icp(self.part, pts, max_points=ICP_POINTS, seed=seed, distance=self.nearest)
+            # coarse to fine where the fine ICP leaves points off the surface: a config pose
+            # millimetres off (a hand–eye calibration error) is a mismatch of the recordings' poses
+            reg = icp_coarse_to_fine(self.part, pts, max_points=ICP_POINTS, seed=seed, distance=self.nearest)
             T = reg.T
         else:
             T = np.eye(4) if T_correction is None else np.asarray(T_correction, float)
