@@ -129,7 +129,7 @@ def icp_coarse_to_fine(part: Part, points: np.ndarray, max_points: int = 20000, 
     pose error of millimetres, on the faces across it, lie far beyond the median residual), then
     the fine pass from there; the one that puts more points on the surface is kept (by at least
     one point in a hundred: off-part points, a table, clamps, keep the fine one's share low
-    either way)."""
+    either way), if it moves the points by no more than the coarse reach (rms)."""
     md = distance or MeshDistance(part.vertices, part.triangles)
     pts = np.asarray(points, float)
     if len(pts) > max_points:
@@ -142,7 +142,10 @@ def icp_coarse_to_fine(part: Part, points: np.ndarray, max_points: int = 20000, 
                  distance=md, trim=None, damping=COARSE_DAMPING)
     again = icp(part, transform(pts, coarse.T), max_points=max_points, seed=seed, distance=md)
     T = again.T @ coarse.T
-    if on_surface_share(md, pts, T) < score + 0.01:
+    # more than the coarse reach away is not a pose error of millimetres but another fit (a
+    # recording of something else latched onto a like surface: one step of a stair for another)
+    moved = float(np.sqrt(np.mean(np.sum((transform(pts, T) - pts) ** 2, axis=1))))
+    if moved > COARSE_MM or on_surface_share(md, pts, T) < score + 0.01:
         return fine
     return Registration(T, again.rms, again.inliers, fine.iterations + coarse.iterations + again.iterations,
                         again.converged)
