@@ -141,7 +141,7 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
         name = Path(rec.source).name
         target = folder / f"scan_{name}.npz"
         key = recording_key(rec, scanner, seed, scale, edge_length)
-        if _finished(target, say) and load_scan(target)["meta"].get("recording_key") != key:
+        if _finished(target, say) and _scan_meta(target).get("recording_key") != key:
             # a folder of that name made before from other points, another pose or other settings:
             # its labels are not this recording's
             say(f"{target.name}: made from another recording named {name} (or other settings); made again")
@@ -322,6 +322,12 @@ def load_scan(path: str | Path) -> dict:
     if not SCAN_KEYS <= set(out):
         raise VppError(f"{path}: not a scan file (it lacks {', '.join(sorted(SCAN_KEYS - set(out)))})")
     return out
+
+
+def _scan_meta(path: Path) -> dict:
+    """A whole scan file's ``meta`` alone (the arrays stay unread)."""
+    with np.load(path, allow_pickle=False) as z:
+        return json.loads(str(z["meta"]))
 
 
 def _finished(path: Path, say) -> bool:

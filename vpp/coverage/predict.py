@@ -152,13 +152,15 @@ def prediction_summary(part, config, visible, probability, covered, saturated=No
     calls covered."""
     area = part.areas
     vis_area = float(area[visible].sum())
-    faces = {}
-    for f in np.unique(part.face_ids[visible]):
-        m = visible & (part.face_ids == f)
-        a = float(area[m].sum())
-        faces[str(int(f))] = {"visible_area_mm2": round(a, 3),
-                              "predicted_covered_share": round(float(area[m & covered].sum()) / a, 4),
-                              "mean_probability": round(float(probability[m].mean()), 4)}
+    fid = part.face_ids[visible]
+    n = int(part.face_ids.max()) + 1 if part.n_triangles else 1
+    face_area = np.bincount(fid, area[visible], n)
+    face_cov = np.bincount(fid, area[visible] * covered[visible], n)
+    face_prob = np.bincount(fid, probability[visible], n) / np.maximum(np.bincount(fid, minlength=n), 1)
+    faces = {str(int(f)): {"visible_area_mm2": round(float(face_area[f]), 3),
+                           "predicted_covered_share": round(float(face_cov[f] / face_area[f]), 4),
+                           "mean_probability": round(float(face_prob[f]), 4)}
+             for f in np.unique(fid)}
     out = {"model": model, "threshold": float(threshold), "exposure_us": float(config.exposure_us),
            "visible_triangles": int(visible.sum()), "covered_triangles": int(covered.sum()),
            "visible_area_mm2": round(vis_area, 3),
