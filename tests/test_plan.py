@@ -510,6 +510,30 @@ def test_an_unreachable_face_says_whether_the_poses_see_it(box):
     assert "those poses see 100% of face 1" in p.specs[0]["reason"]
 
 
+def test_a_face_the_learned_model_gives_little_points_to_its_probabilities():
+    """A learned plan whose model (here one that calls covered only the top and a strip of a side)
+    leaves a side short that its poses see: the reason says that physics, not the placement, is
+    short, and names --learned-objective expected."""
+    from vpp.coverage.visibility import visible
+    from vpp.simulation.part import subdivide
+
+    fine = subdivide(faced_box(), 1.4)
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.3},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.2}]}, fine)
+    side = fine.face_ids == 3
+    strip = side & (fine.barycentres[:, 1] - fine.barycentres[side, 1].min() < 1.5)
+
+    def pred(part, scanner, config):
+        return visible(part, scanner, config) & ((part.face_ids == 1) | strip)
+
+    p = plan(fine, roi, Scanner.preset(), coverage="learned", predictor=pred,
+             candidate_options=dict(OPTS, exposures_us=(1000.0,)))
+    side_spec = p.specs[1]
+    assert p.specs[0]["status"] == "ok" and side_spec["status"] == "unreachable"
+    assert "which another placement would not change" in side_spec["reason"]
+    assert "--learned-objective expected counts the model's probabilities" in side_spec["reason"]
+
+
 def test_learned_plan_counts_each_face_at_its_expected_coverage(box):
     """The learned plan under the expected objective: each face's reported learned coverage is
     the expected coverage of the chosen poses over the scenarios, recomputed here from the

@@ -575,6 +575,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                 + ", ".join(f"{sim[str(f)]:.0%} of face {f}" for f in kinder)
                                 + ": the learned model, trained on the reality twin's spread of glossy finishes, is "
                                 "the more pessimistic here (--coverage simulated plans on the simulation)")
+                    if coverage == "learned" and learned_objective == "threshold":
+                        why += ("; --learned-objective expected counts the model's probabilities, not only those "
+                                "over its threshold (the Pocket's face 2: unreachable here, met with 6 poses there)")
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
