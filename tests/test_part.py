@@ -180,6 +180,8 @@ def test_mesh_without_face_id_is_split_at_sharp_edges(tmp_path):
     box.export(path)
     part = load_part(path)
     assert len(part.faces) == 6
+    # `vpp info` counts the box's distinct corners, not the STL's three per triangle
+    assert part.summary()["vertices"] == len(box.vertices) < 3 * len(box.faces)
     for f in part.faces:  # every face is planar: one normal
         n = part.normals[part.face_ids == f]
         assert np.abs(n - n[0]).max() < 1e-6

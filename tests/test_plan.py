@@ -444,6 +444,14 @@ def test_coverage_matrix_in_worker_processes_equals_one_process(model):
         assert (one.astype(bool) > fov).nnz == 0
 
 
+def test_coverage_progress_says_the_time_left_at_the_rate_so_far():
+    from vpp.planning.matrix import eta_text
+
+    assert eta_text(10.0, 25, 100) == ", about 30 s left"
+    assert eta_text(100.0, 25, 147) == ", about 8 min left"       # 4 s a view, 122 views: 488 s
+    assert eta_text(100.0, 147, 147) == "" and eta_text(0.0, 0, 147) == ""
+
+
 def test_the_overview_numbers_the_poses_and_outlines_the_faces(box):
     """The report's pictures: each robot pose numbered at its frustum (the scans of one pose
     share a number range), and each CAD face outlined, so that faces of one colour and

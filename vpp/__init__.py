@@ -135,3 +135,45 @@ def plan(part, roi, scanner=None, **options):
     # what Plan.write needs to write the command's outputs (report.html and its pictures)
     result.context.update(part=part, scanner=scanner, roi_mask=roi.mask(part))
     return result
+
+
+def check(part, recordings, roi=None, scanner=None, plan=None, progress=None):
+    """What executed scans acquired of a part's specifications (the library form of ``vpp check``).
+
+    ``part``: a :class:`vpp.simulation.part.Part` or a path (a STEP meshed at 0.5 mm, or coarser
+    within 1 000 000 triangles; a mesh as given); ``recordings``: a recording folder or a folder of
+    them (DESIGN: config.json and points.ply each), or a list of
+    :class:`vpp.simulation.recording.Recording`; ``roi``: as :func:`plan` takes it, or None (every
+    face reported, nothing to meet); ``scanner``: as :func:`plan`; ``plan``: the plan the
+    recordings executed (a :class:`vpp.planning.plan.Plan`, a plan.json path or its content), its
+    predictions set beside what was acquired. Returns a :class:`vpp.planning.check.Check`
+    (``first_time_right``, ``short_faces``, per-spec and per-face shares; ``to_dict()`` is
+    check.json).
+    """
+    from pathlib import Path
+
+    from vpp.errors import ConfigError
+    from vpp.planning.check import check_recordings
+    from vpp.planning.roi import Roi, load_roi, parse_roi
+    from vpp.simulation.jsonio import load_json
+    from vpp.simulation.part import Part, load_part
+    from vpp.simulation.recording import load_recordings
+    from vpp.simulation.scanner import Scanner
+
+    if not isinstance(part, Part):
+        part = load_part(part, edge_length=None, progress=progress)     # as vpp plan meshes it
+    if isinstance(recordings, (str, Path)):
+        recordings = load_recordings(recordings)
+    if isinstance(roi, (str, Path)):
+        roi = load_roi(roi, part)
+    elif isinstance(roi, dict):
+        roi = parse_roi(roi, part)
+    elif roi is not None and not isinstance(roi, Roi):
+        raise TypeError(f"roi: expected a Roi, a roi.json path, its content as a dict or None, got {type(roi).__name__}")
+    if not isinstance(scanner, Scanner):
+        scanner = Scanner.load(scanner)
+    if isinstance(plan, (str, Path)):
+        plan = load_json(plan, ConfigError)
+    elif plan is not None and hasattr(plan, "to_dict"):
+        plan = plan.to_dict()
+    return check_recordings(part, scanner, list(recordings), roi, plan, progress=progress)

@@ -507,6 +507,48 @@ def cmd_predict(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    from vpp.errors import RecordingError
+    from vpp.outdir import staged_output
+    from vpp.planning.check import check_recordings, write_check
+    from vpp.planning.roi import load_roi
+    from vpp.simulation.jsonio import load_json
+    from vpp.simulation.recording import load_recordings
+
+    say = _progress(args.quiet)
+    scanner = _load_scanner(args)
+    recordings = load_recordings(args.recordings, notes=_note)
+    plan = None
+    if args.plan:
+        plan = load_json(args.plan, ConfigError)
+        if not isinstance(plan, dict) or not isinstance(plan.get("specs", []), list):
+            raise ConfigError(f"{args.plan}: not a plan.json (an object with 'poses' and 'specs')")
+    part = _load_part(args, say)
+    roi = load_roi(args.roi, part) if args.roi else None
+    try:
+        result = check_recordings(part, scanner, recordings, roi, plan, progress=say)
+    except ValueError as exc:
+        raise RecordingError(f"{args.recordings}: {exc}") from None
+    with staged_output(args.out) as out:
+        write_check(out, part, scanner, result, recordings)
+    for note in result.notes:
+        _note(note)
+    for s in result.specs:
+        faces = ", ".join(f"face {f} {s['acquired'][str(f)]:.0%}" for f in s["faces"])
+        line = f"{s['name']}: {s['status']} ({faces}; {s['required_coverage']:.0%} required)"
+        if s.get("promised"):
+            line += (f"; the plan's {result.coverage_model} model predicted enough of "
+                     + ", ".join(f"face {f}" for f in s["promised"]))
+        print(line)
+    if result.first_time_right is None:
+        print(f"{len(recordings)} recordings; no roi.json: every face's acquired share in {args.out}/check.json")
+        return 0
+    verdict = ("first time right" if result.first_time_right else
+               f"not first time right: scan again faces {', '.join(map(str, result.short_faces))}")
+    print(f"{verdict}; wrote {args.out}/check.json and acquired.png")
+    return 0 if result.first_time_right else 2
+
+
 def cmd_diagnose(args) -> int:
     from vpp.diagnosis.diagnose import diagnose
     from vpp.outdir import staged_output
@@ -710,6 +752,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser("check", help="what recorded scans acquired of a roi.json's specifications (a plan's "
+                                     "execution checked)")
+    _add_part_args(p)
+    _add_scanner_arg(p)
+    p.add_argument("--recordings", required=True,
+                   help="a recording folder (config.json, points.ply), or a folder of them")
+    p.add_argument("--roi", default=None, help="roi.json (default: every face reported, nothing to meet)")
+    p.add_argument("--plan", default=None, help="the plan.json the recordings executed: its predictions "
+                                                "beside what was acquired")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("diagnose", help="locate and explain where recordings differ from the simulation")
     _add_part_args(p)

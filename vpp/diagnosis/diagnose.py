@@ -38,7 +38,7 @@ from vpp.diagnosis.explain import FIT_SPECS, Simulator, TermResult, refine, scre
 from vpp.diagnosis.locate import face_name, locate, mismatch_masks, triangle_adjacency
 from vpp.errors import ConfigError, RecordingError
 from vpp.simulation.part import Part
-from vpp.simulation.recording import Recording
+from vpp.simulation.recording import Recording, load_recordings  # noqa: F401 (vpp.diagnosis.load_recordings)
 from vpp.simulation.scanner import Scanner
 
 #: The held-out gain a term needs, in absolute terms and relative to the noise of the comparison.
@@ -106,47 +106,6 @@ class Diagnosis:
                 "noise": self.noise, "evidence": self.evidence, "settings": self.settings,
                 "seconds": round(self.seconds, 2), "simulations": self.simulations,
                 "pictures": self.pictures}
-
-
-def load_recordings(folder: str | Path, notes: Callable[[str], None] | None = None) -> list[Recording]:
-    """The recordings in ``folder``: the folder itself when it is one (it holds config.json), else
-    every sub-folder holding a config.json or a points.ply, in name order. A recording with no
-    point (a glossy part the scanner acquired nothing of) is one: an outcome, not a broken file.
-    ``notes`` hears of the sub-folders skipped and of points with NaN coordinates dropped."""
-    note = notes or (lambda m: None)
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise RecordingError(f"{folder}: not a folder of recordings (no such directory)")
-    if (folder / "config.json").is_file():
-        recs = [Recording.load(folder, allow_empty=True)]
-        _note_dropped(recs, note)
-        return recs
-    subs = sorted(p for p in folder.iterdir()
-                  if p.is_dir() and ((p / "config.json").is_file() or (p / "points.ply").is_file()))
-    # recording folders one level deeper are not read: say so, rather than use fewer recordings
-    deeper = sorted(p.name for p in folder.iterdir() if p.is_dir() and p not in subs
-                    and any(q.is_dir() and (q / "config.json").is_file() for q in p.iterdir()))
-    if deeper:
-        raise RecordingError(f"{folder}: {', '.join(deeper)} {'holds' if len(deeper) == 1 else 'hold'} recording "
-                             "folders of its own, which are not read: give that folder, or put every recording "
-                             "folder directly in this one")
-    if not subs:
-        raise RecordingError(f"{folder}: no recording folders in it (expected sub-folders with "
-                             "config.json and points.ply)")
-    others = sorted(p.name for p in folder.iterdir() if p.is_dir() and p not in subs and not p.name.startswith("."))
-    if others:
-        note(f"{folder}: {', '.join(others)}: no config.json or points.ply, not {'a recording' if len(others) == 1 else 'recordings'}: skipped")
-    recs = [Recording.load(p, allow_empty=True) for p in subs]
-    _note_dropped(recs, note)
-    return recs
-
-
-def _note_dropped(recs: list[Recording], note) -> None:
-    for r in recs:
-        n = r.meta.get("non_finite_points_dropped")
-        if n:
-            note(f"{r.source}: {n} points with NaN or infinite coordinates dropped (pixels the scanner did not "
-                 f"decode), {len(r.points)} kept")
 
 
 def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) -> None:

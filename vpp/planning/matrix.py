@@ -20,6 +20,7 @@ expected-coverage set cover (:mod:`vpp.planning.expected`).
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 from typing import Callable
 
@@ -67,11 +68,21 @@ def coverage_matrix(part: Part, scanner: Scanner, candidates: list[Candidate], r
         shared = _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, None, predictor, probabilities)
         run = (_view_coverage(shared, t) for t in tasks)
     covered: dict[int, np.ndarray] = {}
+    start = time.perf_counter()
     for k, ((view, members), covs) in enumerate(zip(by_view.items(), run)):
         covered.update(zip(members, covs))
         if (k + 1) % 25 == 0 or k + 1 == len(by_view):
-            say(f"coverage ({model}): {k + 1}/{len(by_view)} views")
+            say(f"coverage ({model}): {k + 1}/{len(by_view)} views"
+                + eta_text(time.perf_counter() - start, k + 1, len(by_view)))
     return roi_matrix(covered, len(candidates), roi_mask)
+
+
+def eta_text(elapsed_s: float, done: int, total: int) -> str:
+    """", about N s left" (or min) at the rate so far; "" when done or too early to say."""
+    if done <= 0 or done >= total:
+        return ""
+    left = elapsed_s / done * (total - done)
+    return f", about {left:.0f} s left" if left < 120 else f", about {left / 60:.0f} min left"
 
 
 def _coverage_init(part, scanner, roi_mask, model, scale, seed, terms, reload, predictor=None,

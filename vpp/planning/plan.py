@@ -513,6 +513,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         poses = [replace(q, joints_deg=np.degrees(c).tolist()) for q, c in zip(poses, chained)]
     # the learned model's calibrated probabilities of the final poses: for the report and the
     # check on setups of other draws
+    if poses:
+        say(f"predicting the coverage of the plan's {len(poses)} scans (FOV-only, simulated"
+            + (", learned)" if predictor else ")"))
     probs = (pose_probabilities(part, scanner, poses, predictor) if graded and predictor is not None else None)
     covered = predicted_coverage(part, scanner, poses, seed=seed, scale=scale, predictor=predictor,
                                  models=("fov", "simulated") + (("learned",) if predictor else ()), terms=terms,

@@ -220,7 +220,8 @@ class Part:
             "source": self.source,
             "units": self.units,
             "triangles": int(self.n_triangles),
-            "vertices": int(len(self.vertices)),
+            # distinct positions the triangles use: an STL repeats each corner per triangle
+            "vertices": int(len(np.unique(np.round(self.vertices[np.unique(self.triangles)], 9), axis=0))),
             "area_mm2": float(self.areas.sum()),
             "bounding_box_mm": {"min": self.bounds[0].tolist(), "max": self.bounds[1].tolist(),
                                 "size": (self.bounds[1] - self.bounds[0]).tolist()},
