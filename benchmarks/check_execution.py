@@ -1,7 +1,7 @@
 """`vpp check` on the reality twin's executions of plans: its verdict against the benchmark's.
 
-    python benchmarks/check_execution.py [--part pocket] [--models fov simulated] [--draws 5]
-                                         [--edge-length 1] [--scale 0.25]
+    python benchmarks/check_execution.py [--part pocket] [--models fov simulated] [--plans P.plan.json...]
+                                         [--draws 5] [--edge-length 1] [--scale 0.25] [--out J]
 
 Plans the part with each coverage model (``vpp.plan``), executes each plan on the reality twin
 as ``benchmarks/first_time_right.py`` does (one setup per draw, the robot's pose error and the
@@ -62,7 +62,9 @@ def record_execution(part, scanner, poses, draw: int, scale: float, folder: Path
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--part", default="pocket")
-    ap.add_argument("--models", nargs="+", default=["fov", "simulated"])
+    ap.add_argument("--models", nargs="*", default=["fov", "simulated"])
+    ap.add_argument("--plans", nargs="*", default=[], help="plan.json files of the part made before, executed "
+                                                         "as they stand (beside --models)")
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--scale", type=float, default=0.25, help="twin camera resolution")
@@ -75,14 +77,20 @@ def main() -> None:
     scanner = Scanner.preset()
     distance = MeshDistance(part.vertices, part.triangles)
     rows = []
-    print(f"{'model':10}{'draw':>5}{'scans':>6}{'check':>8}{'bench':>8}{'max |Δ share|':>15}{'check s':>9}")
+    print(f"{'plan':10}{'draw':>5}{'scans':>6}{'check':>8}{'bench':>8}{'max |Δ share|':>15}{'check s':>9}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for model in args.models:
-            p = vpp.plan(part, roi, scanner, coverage=model)
-            plan_json = tmp / f"{model}.plan.json"
-            p.save(plan_json)
-            poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
+        for model in args.models + args.plans:
+            if model in args.plans:
+                plan_json = Path(model)
+                poses = [(np.asarray(q["T_part_scanner"]), q["exposure_us"])
+                         for q in json.loads(plan_json.read_text())["poses"]]
+                model = plan_json.name.removesuffix(".plan.json")
+            else:
+                p = vpp.plan(part, roi, scanner, coverage=model)
+                plan_json = tmp / f"{model}.plan.json"
+                p.save(plan_json)
+                poses = [(q.T_part_scanner, q.exposure_us) for q in p.poses]
             for draw in range(args.draws):
                 folder = tmp / f"{model}_draw{draw}"
                 bench = record_execution(part, scanner, poses, draw, args.scale, folder, distance)

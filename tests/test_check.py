@@ -109,7 +109,7 @@ def test_check_command_writes_its_files_and_exits_2_when_a_spec_is_short(tmp_pat
     rc = main(["check", str(tmp_path / "box.ply"), "--roi", str(tmp_path / "roi.json"),
                "--recordings", str(tmp_path / "recs"), "--out", str(out), "-q"])
     text = capsys.readouterr().out
-    assert rc == 2 and "side: short (face 3 0%; 50% required)" in text and "scan again faces 3" in text
+    assert rc == 2 and "side: short (face 3 0%; 50% required)" in text and "scan again face 3;" in text
     d = json.loads((out / "check.json").read_text())
     assert d["first_time_right"] is False and d["short_faces"] == [3]
     assert d["faces"]["1"]["acquired"] == pytest.approx(1.0) and len(d["recordings"]) == 2

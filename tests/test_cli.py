@@ -251,3 +251,31 @@ def test_a_pose_looking_away_is_refused_as_simulate_refuses_it(tmp_path, command
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "outside the measurement volume" in lines[0] and "away.json" in lines[0], r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("flags", [["--part-yaw", "nan"], ["--part-in-base", "inf", "0", "0"]])
+def test_a_placement_that_is_not_a_number_is_refused_before_any_work(tmp_path, capsys, flags):
+    from vpp.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["plan", str(POCKET / "part.step"), "--roi", str(POCKET / "roi.json"), "--out", str(out), *flags])
+    err = capsys.readouterr().err
+    assert rc == 2 and "must be finite numbers" in err and len(err.strip().splitlines()) == 1 and not out.exists()
+    from vpp.planning.reach import Robot, part_placement
+
+    with pytest.raises(ValueError, match="finite"):
+        part_placement((500.0, float("nan"), 0.0))
+    T = np.eye(4)
+    T[0, 3] = float("inf")
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        Robot(part_in_base=T)
+
+
+def test_a_part_beyond_the_robot_s_reach_is_blamed_on_its_placement(tmp_path, capsys):
+    from vpp.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["plan", str(POCKET / "part.step"), "--roi", str(POCKET / "roi.json"), "--out", str(out), "-q",
+               "--coverage", "fov", "--edge-length", "4", "--part-in-base", "3000", "0", "0"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no candidate pose is reachable by the robot: the part stands 3000 mm from its base" in err

@@ -147,3 +147,19 @@ def test_label_a_simulated_recording(stair):
     small = Part(stair.vertices / 25.4, stair.triangles, stair.face_ids, source="stair_in.stl")
     with pytest.raises(RecordingError, match=r"do not overlap the part.*the mesh in inches or metres\?"):
         label_recording(small, scanner, scan.recording())
+
+
+def test_a_recording_of_a_few_points_is_labelled_not_refused(stair):
+    """A glossy part the scanner acquired 9 points of, 4 on the part (the rest on the table): an
+    outcome, not a recording of another part. Labelled at its config's pose; with 100 points, the
+    same share off the part is refused."""
+    scanner = small_scanner()
+    cfg = ScanConfig.load(EXAMPLES / "stair" / "config.json")
+    scan = VirtualScanner(scanner, seed=0).scan(stair, cfg)
+    on = scan.points[:4]
+    few = Recording(cfg, np.vstack([on, scan.points[4:9] + [0.0, 0.0, 40.0]]))
+    vis, cov, reg = label_recording(stair, scanner, few)
+    assert reg is None and 1 <= cov.sum() <= 4 and not (cov & ~vis).any()
+    more = Recording(cfg, np.vstack([scan.points[:44], scan.points[44:100] + [0.0, 0.0, 40.0]]))
+    with pytest.raises(RecordingError, match="do not overlap the part"):
+        label_recording(stair, scanner, more)

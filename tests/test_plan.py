@@ -241,6 +241,13 @@ def test_library_call(box, tmp_path):
     d = p.to_dict()
     assert all(len(q["joints_deg"]) == 6 for q in d["poses"]) and "part_in_base" in d["solver"]
     assert d["inputs"]["roi"].startswith("sha256:")
+    # the scanner mount the joints are for, and the mesh and code the plan was made with
+    from vpp.planning.reach import DEFAULT_T_FLANGE_SCANNER
+
+    assert d["solver"]["flange_to_scanner"] == DEFAULT_T_FLANGE_SCANNER.tolist()
+    assert d["inputs"]["mesh"]["triangles"] == box.n_triangles and d["inputs"]["vpp"] == vpp.__version__
+    edges = np.linalg.norm(box.corners - np.roll(box.corners, 1, axis=1), axis=2)
+    assert d["inputs"]["mesh"]["mean_edge_mm"] == pytest.approx(edges.mean(), abs=1e-4)
     # and writes what the command writes: plan.json (the plan's own dict), report.html, pictures
     p.write(tmp_path / "out")
     assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["coverage.png", "coverage_back.png", "plan.json",
@@ -262,6 +269,8 @@ def test_library_call(box, tmp_path):
     assert repr(free).startswith(f"Plan({free.robot_poses} robot poses") and "1 ok" in repr(free) and len(repr(free)) < 200
     with pytest.raises(TypeError, match="robot"):
         vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, robot="ur5e")
+    with pytest.raises(TypeError, match="part: expected a vpp Part or the path"):
+        vpp.plan(None, roi, coverage="fov")
     # the command's --exposures and --cap-views as keywords
     few = vpp.plan(box, roi, coverage="fov", candidate_options=OPTS, seed=3, exposures=[2000, 700], cap_views=6)
     assert few.ok and {q.exposure_us for q in few.poses} <= {700.0, 2000.0}

@@ -65,7 +65,11 @@ def test_analytic_branches_reproduce_the_pose(rng):
 
 
 def test_ik_reproduces_random_reachable_targets(robot, rng):
-    qs = random_q(rng, 40)
+    from vpp.planning.reach import clear_of_table
+
+    # targets of configurations clear of the table: each has at least that branch to answer
+    qs = [q for q in random_q(rng, 200) if clear_of_table(q)][:40]
+    assert len(qs) == 40
     seeds = random_q(rng, 40)
     for i, (q, seed) in enumerate(zip(qs, seeds)):
         T_part_scanner = np.linalg.inv(robot.T_base_part) @ fk(q) @ robot.T_flange_scanner
@@ -146,3 +150,23 @@ def test_chained_joints_reach_the_same_poses_without_full_turns(robot, rng):
     assert abs(out[3][4] - out[2][4]) < math.pi                # no full turn between poses 2 and 3
     travel = lambda seq: sum(np.abs(np.diff(np.array(seq), axis=0)).sum(axis=1))  # noqa: E731
     assert travel(out) <= travel(qs) + 1e-9
+
+
+def test_ik_takes_the_elbow_up_branch_where_elbow_down_goes_through_the_table():
+    """A flange pose whose nearest branch (the seed given) puts the elbow 37 mm above the table,
+    inside a housing's radius: IK answers the elbow-up branch of the same pose instead, and a
+    robot reaching it only elbow-down (that branch's joint limits) answers not reachable."""
+    from vpp.planning.reach import TABLE_CLEARANCE_MM, clear_of_table, joint_origins
+
+    q_down = np.array([math.pi, 0.3, -1.2, -0.5, -math.pi / 2, 0.0])
+    assert joint_origins(q_down)[1, 2] == pytest.approx(162.5 - 425.0 * math.sin(0.3))   # the elbow, closed form
+    assert not clear_of_table(q_down)
+    robot = Robot()
+    T = np.linalg.inv(robot.T_base_part) @ fk(q_down) @ robot.T_flange_scanner
+    r = robot.ik(T, q0=q_down)
+    assert r.ok and clear_of_table(r.q) and joint_origins(r.q)[1:4, 2].min() >= TABLE_CLEARANCE_MM
+    assert r.position_error_mm <= 0.01 and r.q[2] > 0 > q_down[2]           # the elbow bent the other way
+    # joint limits that admit only that branch's neighbourhood: no solution clear of the table
+    low = Robot(limits=np.stack([q_down - 0.3, q_down + 0.3], axis=1))
+    r = low.ik(T, q0=q_down)
+    assert not r.ok and r.position_error_mm <= 0.01 and not clear_of_table(r.q)

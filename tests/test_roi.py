@@ -80,8 +80,11 @@ def test_defaults_and_fields(tmp_path, cube):
     ([4, -4.9, 6], 3), ([7, 10.01, 2], 4), ([0.5, 5, 5], 1),
 ])
 def test_at_selects_the_nearest_face(tmp_path, cube, point, face):
-    roi = load_roi(write(tmp_path, one({"faces": [], "at": [point], "datums": [{"at": point}]})), cube)
-    assert roi.specs[0].faces == (face,) and roi.specs[0].datums == (face,)
+    roi = load_roi(write(tmp_path, one({"faces": [], "at": [point]})), cube)
+    assert roi.specs[0].faces == (face,)
+    other = 5 if face == 6 else 6          # (a datum is another face than the spec's own)
+    roi = load_roi(write(tmp_path, one({"faces": [other], "datums": [{"at": point}]})), cube)
+    assert roi.specs[0].datums == (face,)
     single = load_roi(write(tmp_path, one({"at": point})), cube)  # one point without the outer list
     assert single.specs[0].faces == tuple(sorted({6, face}))
 
@@ -134,6 +137,9 @@ BAD = [
     ("misspelt name", {"specs": [{"nmae": "s", "type": "flatness", "faces": [6]}]},
      "specs[0]: key 'name': missing (required); the file has 'nmae'"),
     ("malformed", '{"specs": [', "malformed JSON at line 1"),
+    ("self datum", one({"datums": [6]}), "spec 's': key 'datums[0]': face 6 is one of the spec's own faces"),
+    ("duplicate key", '{"required_coverage": 0.8, "required_coverage": 0.1, "specs": []}',
+     "the key 'required_coverage' appears twice in one object"),
 ]
 
 

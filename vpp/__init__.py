@@ -81,6 +81,8 @@ def plan(part, roi, scanner=None, **options):
         if bad:
             raise TypeError(f"terms: expected a terms.json path or a list of physics terms (dicts as in "
                             f"terms.json, or vpp.simulation.terms.make_term's), got {bad[0]!r}")
+    if not isinstance(part, (Part, str, Path)):
+        raise TypeError(f"part: expected a vpp Part or the path of a STEP or mesh file, got {type(part).__name__}")
     if not isinstance(part, Part):
         inputs["part"] = file_hash(part)
         # meshed as `vpp plan` meshes it (ε_l 0.5 mm within the triangle budget unless given; a
@@ -160,6 +162,8 @@ def check(part, recordings, roi=None, scanner=None, plan=None, progress=None):
     from vpp.simulation.recording import load_recordings
     from vpp.simulation.scanner import Scanner
 
+    if not isinstance(part, (Part, str, Path)):
+        raise TypeError(f"part: expected a vpp Part or the path of a STEP or mesh file, got {type(part).__name__}")
     if not isinstance(part, Part):
         part = load_part(part, edge_length=None, progress=progress)     # as vpp plan meshes it
     if isinstance(recordings, (str, Path)):

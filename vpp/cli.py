@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -233,6 +234,9 @@ def cmd_plan(args) -> int:
 
     check_options({k: getattr(args, k) for k in (*OPTION_MINIMA, "scale", "robust_margin")},
                   name=lambda k: "--" + k.replace("_", "-"), error=ConfigError)
+    if not (np.all(np.isfinite(args.part_in_base or [0.0])) and math.isfinite(args.part_yaw)):
+        raise VppErrorArg(f"--part-in-base and --part-yaw must be finite numbers, got "
+                          f"{' '.join(map(str, args.part_in_base or ['(default)']))} and {args.part_yaw}")
     if (args.setups > 1 or args.part_up == "auto") and args.no_robot:
         raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
                           "it): drop --no-robot")
@@ -319,7 +323,12 @@ def cmd_plan(args) -> int:
                                 for f in shown)
                     + (f" and {len(hidden) - len(shown)} more" if len(hidden) > len(shown) else "")
                     + " than required: another placement may see more (--setups 2), unless the face is inside "
-                    "a hole too deep or narrow for any")
+                    "a hole too deep or narrow for any pose to see it")
+        if robot is not None and result.candidates == 0:
+            # nothing reachable at all: the placement, not the ROI, is the cause
+            d = float(np.linalg.norm(robot.T_base_part[:2, 3]))
+            hint = (f"; no candidate pose is reachable by the robot: the part stands {d:.0f} mm from its base axis "
+                    f"(a UR5e reaches about 850 mm): place it nearer (--part-in-base X Y Z; default 500 0 0)")
         extra = sum(int(p.solver.get("best_effort_poses", 0)) for p in (result.setup_plans or [result]))
         if extra:
             hint += (f"; {extra} of the {result.robot_poses} poses only add to faces that cannot be met (a plan "
@@ -507,6 +516,13 @@ def cmd_predict(args) -> int:
     return 0
 
 
+def _face_list(faces, most: int = 8) -> str:
+    """"face 3" / "faces 2, 3, 7 …" (the first ``most``)."""
+    faces = list(faces)
+    head = ", ".join(map(str, faces[:most])) + (" …" if len(faces) > most else "")
+    return f"face {head}" if len(faces) == 1 else f"faces {head}"
+
+
 def cmd_check(args) -> int:
     from vpp.errors import RecordingError
     from vpp.outdir import staged_output
@@ -534,17 +550,21 @@ def cmd_check(args) -> int:
     for note in result.notes:
         _note(note)
     for s in result.specs:
-        faces = ", ".join(f"face {f} {s['acquired'][str(f)]:.0%}" for f in s["faces"])
-        line = f"{s['name']}: {s['status']} ({faces}; {s['required_coverage']:.0%} required)"
+        # the short faces (all of them when the spec is met: the margin), the first eight
+        shown = s["short"] or s["faces"]
+        faces = ", ".join(f"face {f} {s['acquired'][str(f)]:.0%}" for f in shown[:8]) + (" …" if len(shown) > 8 else "")
+        line = (f"{s['name']}: {s['status']} ("
+                + (f"{len(s['short'])} of {len(s['faces'])} faces short: " if s["short"] and len(s["faces"]) > 1 else "")
+                + f"{faces}; {s['required_coverage']:.0%} required)")
         if s.get("promised"):
             line += (f"; the plan's {result.coverage_model} model predicted enough of "
-                     + ", ".join(f"face {f}" for f in s["promised"]))
+                     + _face_list(s["promised"]))
         print(line)
     if result.first_time_right is None:
         print(f"{len(recordings)} recordings; no roi.json: every face's acquired share in {args.out}/check.json")
         return 0
     verdict = ("first time right" if result.first_time_right else
-               f"not first time right: scan again faces {', '.join(map(str, result.short_faces))}")
+               f"not first time right: scan again {_face_list(result.short_faces, 20)}")
     print(f"{verdict}; wrote {args.out}/check.json and acquired.png")
     return 0 if result.first_time_right else 2
 

@@ -14,6 +14,8 @@ from vpp.simulation.geometry import closest_point_on_triangles
 from vpp.simulation.part import Part
 
 EPS_D_MM = 0.3
+#: a recording of fewer points is not refused as "not of this part" (:func:`register_points`)
+FEW_POINTS = 100
 
 
 def covered_triangles(part: Part, points: np.ndarray, eps_mm: float = EPS_D_MM,
@@ -115,7 +117,8 @@ def units_hint(points: np.ndarray, part: Part) -> str:
 def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: str = "", distance=None,
                     max_points: int = 20000):
     """ICP of recorded points (part frame at the nominal pose) to the mesh: the registration, or
-    None when ``strict=False`` and the points do not overlap the part (see :func:`label_recording`;
+    None when the points do not overlap the part and ``strict=False`` or they are fewer than
+    :data:`FEW_POINTS` (see :func:`label_recording`; RecordingError otherwise;
     ``distance``: a :class:`vpp.coverage.register.MeshDistance` of the part to reuse; ICP runs on
     ``max_points`` of the points, drawn at random)."""
     from vpp.coverage.register import icp, icp_coarse_to_fine
@@ -127,9 +130,11 @@ def register_points(part: Part, pts: np.ndarray, strict: bool = True, source: st
     reg = (icp_coarse_to_fine(part, pts, distance=distance, max_points=max_points) if strict else
            icp(part, pts, distance=distance, max_points=max_points))
     # Points off the part (the table, fixtures) are normal; a recording none of whose points lie
-    # near the part at the nominal pose is not of this part, or not at this pose.
+    # near the part at the nominal pose is not of this part, or not at this pose. One of a few
+    # points shows neither: a glossy part seen at the wrong angle or exposure acquires next to
+    # nothing, an outcome, labelled at its config's pose.
     if reg.inliers * min(len(pts), max_points) < min(50, 0.5 * len(pts)):
-        if not strict:
+        if not strict or len(pts) < FEW_POINTS:
             return None
         raise RecordingError(f"{source}: the recorded points do not overlap the part "
                              f"(only {reg.inliers:.1%} lie within 2 mm of its surface at the nominal pose)"

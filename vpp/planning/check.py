@@ -100,6 +100,9 @@ def check_recordings(part: Part, scanner: Scanner, recordings: Sequence, roi=Non
         rows.append(row)
         if len(rec.points) == 0:
             notes.append(f"{rec.source}: the recording holds no point: it acquired nothing")
+        elif reg is None:
+            notes.append(f"{rec.source}: only {len(rec.points)} points, too few to register: labelled at its "
+                         "config's pose")
         say(f"recording {k}/{len(recordings)}: {rec.source}: {share:.1%} of the checked faces' area acquired"
             + (f", registered {reg.translation_mm:.2f} mm / {reg.rotation_deg:.2f}° from its config's pose"
                if reg is not None else ""))

@@ -580,7 +580,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                 "the more pessimistic here (--coverage simulated plans on the simulation)")
                     if coverage == "learned" and learned_objective == "threshold":
                         why += ("; --learned-objective expected counts the model's probabilities, not only those "
-                                "over its threshold (the Pocket's face 2: unreachable here, met with 6 poses there)")
+                                "over its threshold, and meets some faces with more poses that this threshold calls short")
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach would see more of faces " + ", ".join(
@@ -603,6 +603,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             q.T_part_scanner = turn.T @ np.asarray(q.T_part_scanner, float)
     if placement is not None:
         solver["part_in_base"] = placement.tolist()
+        # the scanner's mount on the flange, which the joints are for as much as the placement
+        solver["flange_to_scanner"] = np.asarray(robot.T_flange_scanner, float).tolist()
     if coarse:
         solver["warnings"] = [coarse]
     if coverage == "fov":
@@ -634,7 +636,13 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         solver["unreachable_faces"] = {str(f): {"required": float(req[f]), "achievable": float(achievable[f]),
                                                 "visible": float(seen_best[f])} for f in sorted(unmet_faces)}
     solver["seconds_total"] = time.perf_counter() - t_start
-    return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed), covered, len(cands))
+    # what else made this plan: the mesh it was planned on, the simulation's camera scale, the code
+    from vpp import __version__
+
+    edges = np.linalg.norm(part.corners - np.roll(part.corners, 1, axis=1), axis=2)
+    made_with = {"mesh": {"triangles": int(part.n_triangles), "mean_edge_mm": round(float(edges.mean()), 4)},
+                 "simulation_scale": scale, "vpp": __version__}
+    return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed, **made_with), covered, len(cands))
 
 
 def percent_pair(value: float, required: float) -> tuple[str, str]:

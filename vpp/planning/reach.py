@@ -47,7 +47,9 @@ to the reference configuration. The analytic branches are only seeds: IPOPT is w
 joint limits (the ±360° joints are shifted by 2π to the representative nearest the reference)
 and what the acceptance test (position error ≤ 0.01 mm, rotation error ≤ 0.01°) is applied to.
 A cheap necessary condition (the wrist centre within the arm's annulus around the shoulder)
-rejects far targets before any solve.
+rejects far targets before any solve. A solution is accepted only where the elbow and wrists
+stay :data:`TABLE_CLEARANCE_MM` above the table (the base's mounting plane, z = 0); the links are
+not checked against the part (the scanner body is, by the candidates).
 """
 
 from __future__ import annotations
@@ -76,6 +78,29 @@ Q_HOME = np.array([math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 
 
 POSITION_TOL_MM = 0.01
 ROTATION_TOL_DEG = 0.01
+
+#: The arm's joints (elbow, wrists) must stay this far above the table, the base's mounting
+#: plane z = 0 (a UR5e's elbow and wrist housings are about 45–60 mm in radius): a solution that
+#: puts the elbow through the table is no solution, and IK tries the other branches.
+TABLE_CLEARANCE_MM = 50.0
+
+
+def joint_origins(q: np.ndarray) -> np.ndarray:
+    """(6, 3) base-frame origins of DH frames 1–6 (shoulder, elbow, wrist 1–3, flange), mm."""
+    T = np.eye(4)
+    out = []
+    for i in range(6):
+        T = T @ _dh(float(q[i]), UR5E_D_MM[i], UR5E_A_MM[i], UR5E_ALPHA[i])
+        out.append(T[:3, 3].copy())
+    return np.array(out)
+
+
+def clear_of_table(q: np.ndarray, clearance_mm: float = TABLE_CLEARANCE_MM) -> bool:
+    """The elbow and the wrists (DH frames 2–4; the links between them are straight, so they
+    stay above the plane where their ends do) at least ``clearance_mm`` above the table, z = 0.
+    The wrist 3 and flange sit at the scanner, whose body the candidates check against the
+    table themselves (:func:`vpp.planning.candidates.body_collides`)."""
+    return bool(np.all(joint_origins(q)[1:4, 2] >= clearance_mm))
 
 
 def _dh(theta, d, a, alpha):
@@ -221,6 +246,10 @@ def part_placement(at=(500.0, 0.0, 0.0), up: str = "+z", yaw_deg: float = 0.0) -
     brings ``up`` to +z is the shortest one (about a horizontal axis; -z: half a turn about x)."""
     if up not in AXES:
         raise ValueError(f"part_placement: up must be one of {', '.join(AXES)}, got {up!r}")
+    if not (np.all(np.isfinite(np.asarray(at, float))) and np.shape(at) == (3,)):
+        raise ValueError(f"part_placement: at must be three finite coordinates (mm), got {list(np.ravel(at))}")
+    if not math.isfinite(float(yaw_deg)):
+        raise ValueError(f"part_placement: yaw_deg must be finite, got {yaw_deg}")
     a = np.array(AXES[up], float)
     z = np.array([0.0, 0.0, 1.0])
     if a @ z > 0.5:
@@ -248,7 +277,8 @@ class IKResult:
         q: (6,) joint angles, rad (the best found, even where ``ok`` is False; NaN when the
             pre-filter rejected the target without solving).
         ok: the target is reachable: within the joint limits, position error ≤ 0.01 mm and
-            rotation error ≤ 0.01°.
+            rotation error ≤ 0.01°, the elbow and wrists :data:`TABLE_CLEARANCE_MM` above the
+            table (:func:`clear_of_table`).
         position_error_mm, rotation_error_deg: FK(q) against the target flange pose.
         iterations: IPOPT iterations summed over the seeds tried.
     """
@@ -288,6 +318,8 @@ class Robot:
         for name, T in (("part_in_base", self.T_base_part), ("flange_to_scanner", self.T_flange_scanner)):
             if T.shape != (4, 4):
                 raise ValueError(f"Robot: {name} must be a 4x4 transform, got shape {T.shape}")
+            if not np.all(np.isfinite(T)):
+                raise ValueError(f"Robot: {name} has NaN or infinite entries")
         self.T_scanner_flange = _inv(self.T_flange_scanner)
         self.limits = np.array(UR5E_LIMITS if limits is None else limits, float)
         self.q_reference = np.array(Q_HOME if q_reference is None else q_reference, float)
@@ -401,7 +433,7 @@ class Robot:
         for s in seeds:
             q, dp, dr, its = self._polish(s, target, T_target)
             total += its
-            ok = dp <= POSITION_TOL_MM and dr <= ROTATION_TOL_DEG
+            ok = dp <= POSITION_TOL_MM and dr <= ROTATION_TOL_DEG and clear_of_table(q)
             if best is None or (dp / POSITION_TOL_MM + dr / ROTATION_TOL_DEG
                                 < best[1] / POSITION_TOL_MM + best[2] / ROTATION_TOL_DEG):
                 best = (q, dp, dr)

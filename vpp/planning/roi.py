@@ -202,6 +202,10 @@ def _parse_spec(raw: Any, index: int, source: str, faces: "_Faces", default: flo
                             f"got {_kind(item)}")
             else:
                 found = faces.select(item, lambda what: fail(where, what))
+            own = [f for f in found if f in selected]
+            if own:
+                # a datum is another feature than the toleranced one (ISO 5459)
+                fail(where, f"face {own[0]} is one of the spec's own faces: a datum must be another face")
             datums += [f for f in found if f not in datums]
     tolerance = r.number("tolerance_mm", None, lo=0.0, lo_open=True)
     coverage = r.number("required_coverage", default, lo=0.0, lo_open=True, hi=1.0)
