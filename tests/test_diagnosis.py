@@ -171,6 +171,14 @@ def test_recordings_of_a_finer_camera_are_thinned_to_the_simulations_density(sta
     assert all(np.array_equal(a.points, b.points) for a, b in zip(thinned, again))
     same = _recordings(stair, "none", n=2, scale=0.25)
     assert match_density(part, scanner, same, 0.25, seed=1) == (same, 1.0)
+    # an effect that costs 70 % of the surface (ambient light washing out whole regions) leaves
+    # the finer camera's spacing where points remain: still thinned (its count, 1.2× the
+    # simulation's, would not have said so)
+    cut = []
+    for r in fine:
+        x = r.points_in_part()[:, 0]
+        cut.append(Recording(r.config, r.points[x <= np.quantile(x, 0.3)], source=r.source))
+    assert match_density(part, scanner, cut, 0.25, seed=1)[1] == 0.25
     # points on the table and the clamps are not the camera's resolution: a scene of 10× the
     # part's points in front of the scanner, 20 mm and more off the part, thins nothing
     rng = np.random.default_rng(2)
@@ -236,9 +244,13 @@ SMALL_CASES = [("interreflection", ("ambient_light",)), ("ambient_light", ("mate
                ("lens_distortion", ("pose_error",)), ("pose_error", ("lens_distortion",)),
                ("micro_geometry", ("material_mismatch",)), ("unmodelled_geometry", ("interreflection",)),
                ("material_mismatch", ("ambient_light",))]
+#: the small cases of 40–50 s each on 2 cores (session 23), kept out of the default run so that the
+#: suite stays under 15 minutes; `-m slow` runs them with the full rankings
+SLOW_SMALL = {"defocus", "subsurface", "lens_distortion", "pose_error", "micro_geometry"}
 
 
-@pytest.mark.parametrize("effect, rivals", SMALL_CASES)
+@pytest.mark.parametrize("effect, rivals", [pytest.param(e, r, marks=pytest.mark.slow) if e in SLOW_SMALL else (e, r)
+                                            for e, r in SMALL_CASES])
 def test_small_case_finds_the_hidden_effect(stair, effect, rivals):
     part, scanner, _ = stair
     d = diagnose(part, scanner, _recordings(stair, effect, n=3, scale=0.25), terms=(effect,) + rivals,

@@ -162,6 +162,20 @@ def test_train_evaluate_predict(tiny, tmp_path, capsys):
         assert face["predicted_covered_share"] == pytest.approx(area[m & cov].sum() / area[m].sum(), abs=1e-4)
     assert sum(f["visible_area_mm2"] for f in summary["faces"].values()) == pytest.approx(area[vis].sum(), rel=1e-4)
     assert (pred / "coverage.png").stat().st_size > 1000 and summary["threshold"] == t
+    # beside it, what the nominal simulation of the pose acquires: `vpp simulate --scale 0.25`'s
+    # scan, labelled as a recording is (the share of the visible area, whole and per face)
+    from vpp.coverage.label import covered_triangles
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+    from vpp.simulation.scanner import Scanner
+    from vpp.simulation.virtual import VirtualScanner
+
+    stair = load_part(EXAMPLES / "stair" / "part.step", edge_length=4.0)
+    cfg = ScanConfig.load(EXAMPLES / "stair" / "config.json")
+    scan = VirtualScanner(Scanner.preset(), seed=0, scale=0.25).scan(stair, cfg)
+    nom = covered_triangles(stair, cfg.to_part(scan.points), mask=vis)
+    assert summary["nominal_covered_share"] == pytest.approx(area[nom].sum() / area[vis].sum(), abs=1e-4)
+    assert all("nominal_covered_share" in f for f in summary["faces"].values())
     # the probability calibration on the validation scans, non-decreasing, in [0, 1]
     cal = meta["calibration"]
     assert cal["scans"] >= 1 and cal["triangles"] > 0 and len(cal["p"]) == len(cal["q"]) >= 1
@@ -313,8 +327,10 @@ def test_recordings_made_elsewhere_become_an_evaluation_set(tmp_path, capsys):
     assert main(["evaluate", str(out), "--no-model", "-q"]) == 0
     assert "3DSCP-Net" not in capsys.readouterr().out
     # a recording of another part (its points 60 mm off): one message naming it, no dataset
+    # (rec_0's 500 points: rec_1's 7 would be labelled as a scan that acquired next to nothing)
+    many = Recording.load(recs / "rec_0")
+    Recording(many.config, many.points + [0.0, 0.0, 60.0]).save(recs / "rec_2", images=False)
     bad = Recording.load(recs / "rec_1")
-    Recording(bad.config, bad.points + [0.0, 0.0, 60.0]).save(recs / "rec_2", images=False)
     args[4] = str(tmp_path / "ds2")
     assert main(["dataset"] + args) == 2
     assert "rec_2" in capsys.readouterr().err and not (tmp_path / "ds2").exists()
@@ -412,3 +428,25 @@ def test_group_6_reads_what_the_nominal_simulation_decodes(tiny, tmp_path):
     assert main(["train", str(out), "--out", str(tmp_path / "bad.pt"), "--group", "6", "--nominal-scale", "0",
                  "-q"]) == 2
     assert not (tmp_path / "bad.pt").exists()
+
+
+def test_prediction_notes_faces_the_model_calls_covered_far_above_the_nominal_simulation():
+    from scenes import faced_box
+    from vpp.coverage.predict import prediction_summary
+    from vpp.simulation.config import ScanConfig
+
+    box = faced_box()
+    cfg = ScanConfig(np.eye(4), 1000.0)
+    vis = np.isin(box.face_ids, [1, 3])
+    cov = vis.copy()                                   # the model: both faces covered
+    nominal = vis & (box.face_ids == 3)                # the simulation: the side only
+    prob = cov.astype(float)
+    s = prediction_summary(box, cfg, vis, prob, cov, nominal=nominal)
+    top_share = box.face_areas[1] / (box.face_areas[1] + box.face_areas[3])
+    assert s["nominal_covered_share"] == pytest.approx(1 - top_share, abs=1e-4)
+    assert s["faces"]["1"]["nominal_covered_share"] == 0.0 and s["faces"]["3"]["nominal_covered_share"] == 1.0
+    assert len(s["notes"]) == 1 and "face 1 (100% against 0%)" in s["notes"][0] and "face 3" not in s["notes"][0]
+    # a gap under 30 points: no note
+    nominal_most = vis & ~((box.face_ids == 1) & (box.barycentres[:, 0] < -20))
+    s = prediction_summary(box, cfg, vis, prob, cov, nominal=nominal_most)
+    assert 0.0 < 1 - s["faces"]["1"]["nominal_covered_share"] < 0.3 and s["notes"] == []

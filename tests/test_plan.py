@@ -887,3 +887,17 @@ def test_poses_that_only_add_to_faces_that_cannot_be_met_are_counted():
     assert 1 <= extra < p.robot_poses and any("add only to faces that cannot be met" in m for m in said)
     alone = plan(part, parse_roi({"specs": specs[:1]}, part), Scanner.preset(), coverage="fov", candidate_options=OPTS)
     assert alone.ok and alone.robot_poses <= p.robot_poses - extra and "best_effort_poses" not in alone.solver
+
+
+def test_a_face_on_the_table_does_not_move_the_cap(box):
+    """The bottom, which no pose above the table sees, in the ROI beside the top: the cap views
+    stay those of the top alone (centred on it, not pulled 12.5 mm down towards the table)."""
+    from vpp.planning.candidates import generate_candidates
+
+    scanner = Scanner.preset()
+    top, bottom = box.face_ids == 1, box.face_ids == 2
+    cap = lambda mask: [c.T_part_scanner for c in generate_candidates(box, scanner, mask, seed=0, **OPTS)  # noqa: E731
+                        if c.kind == "cap"]
+    alone, both = cap(top), cap(top | bottom)
+    assert len(alone) == len(both) > 0
+    assert all(np.allclose(a, b) for a, b in zip(alone, both))

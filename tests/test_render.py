@@ -187,7 +187,11 @@ def test_stereo_keeps_what_both_cameras_see_on_a_plane(scale):
     ok = np.isfinite(left.points).all(axis=1)
     uv, _ = scanner.right.project(left.points[ok])
     seen = scanner.right.in_image(uv)
-    assert len(scan.points) >= 0.97 * seen.sum()
+    # (the scanner reports only what lies in its measurement volume, which the cameras overreach)
+    inside = scanner.measurement_volume.contains(left.points[ok])
+    assert (seen & ~inside).any()
+    assert len(scan.points) >= 0.97 * (seen & inside).sum()
+    assert scanner.measurement_volume.contains(scan.points).all()
     assert np.abs(scan.points[:, 2] - STANDOFF).max() < 0.05
 
 
@@ -206,3 +210,19 @@ def test_exposures_of_one_trace_equal_separate_scans():
         assert abs(len(one.points) - len(scan.points)) <= max(2, 0.002 * len(one.points)), e
         counts.append(len(scan.points))
     assert len(set(counts)) == 3  # the exposures differ
+
+
+def test_nothing_is_reported_beyond_the_measurement_range():
+    """Two matte squares side by side, one 219 mm from the scanner, one 285 mm, beyond the
+    preset's far end (274 mm): both cameras decode both, and the scanner reports none of the far
+    one, as a Gocator reports nothing outside its range."""
+    scanner = Scanner.preset()
+    far = scanner.measurement_volume.far
+    near_sq, far_sq = grid_plane(60.0, 5.0), grid_plane(60.0, 5.0, z=-(far + 11.0 - STANDOFF))
+    part = make_part([(near_sq[0] - [35.0, 0.0, 0.0], near_sq[1]), (far_sq[0] + [35.0, 0.0, 0.0], far_sq[1])])
+    cfg = ScanConfig(looking_down(STANDOFF).T_part_scanner, 500.0, {1: "matte_white", 2: "matte_white"})
+    scan = VirtualScanner(scanner, seed=0, scale=0.2).scan(part, cfg)
+    left = scan.cameras["left"].points
+    decoded_far = (np.isfinite(left).all(axis=1) & (np.nan_to_num(left[:, 2]) > far)).sum()
+    assert decoded_far > 200 and len(scan.points) > 200
+    assert scan.points[:, 2].max() <= far and np.abs(scan.points[:, 2] - STANDOFF).max() < 0.5

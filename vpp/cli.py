@@ -482,7 +482,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from vpp.coverage.predict import _load, predict, prediction_summary, saturated_triangles
+    from vpp.coverage.predict import _load, nominal_decoded, predict, prediction_summary, saturated_triangles
     from vpp.outdir import staged_output
     from vpp.simulation.config import ScanConfig
 
@@ -497,8 +497,13 @@ def cmd_predict(args) -> int:
     vis, prob, cov = predict(part, scanner, config, ck, args.seed)
     saturated = np.zeros(part.n_triangles, bool)
     saturated[vis] = saturated_triangles(part, scanner, config, np.flatnonzero(vis), args.seed)
+    # the nominal simulation of the same pose, beside the model: what the dark-room scanner decodes
+    nominal = np.zeros(part.n_triangles, bool)
+    if vis.any():
+        nominal[vis] = nominal_decoded(part, scanner, config, [config.exposure_us], np.flatnonzero(vis), args.seed)[0] > 0
     threshold = float(ck.meta.get("threshold", 0.5))
-    summary = prediction_summary(part, config, vis, prob, cov, saturated, str(args.model or "shipped"), threshold)
+    summary = prediction_summary(part, config, vis, prob, cov, saturated, str(args.model or "shipped"), threshold,
+                                 nominal)
     with staged_output(args.out) as out:
         np.save(out / "visible.npy", vis)
         np.save(out / "covered.npy", cov)
@@ -577,6 +582,10 @@ def cmd_diagnose(args) -> int:
     say = _progress(args.quiet)
     scanner = _load_scanner(args)
     recordings = load_recordings(args.recordings, notes=_note)
+    for r in recordings:
+        if len(r.points) == 0:
+            _note(f"{r.source}: points.ply holds no point: compared as a scan that acquired nothing (a glossy "
+                  "part at the wrong exposure); leave the folder out if the file is a failed export")
     part = _load_part(args, say)
     with staged_output(args.out) as out:
         result = diagnose(part, scanner, recordings, out_dir=out, seed=args.seed, scale=args.scale, progress=say)

@@ -131,6 +131,10 @@ def predict_blocks(tri, geo, lights, checkpoint, n_triangles: int, nominal=None)
 #: ``vpp predict`` notes the measured weakness of the shipped model where at least this share of the
 #: visible area saturates a camera in the nominal simulation and the model calls most of it covered.
 SATURATION_NOTE_SHARE = 0.10
+#: ``vpp predict`` notes a face of at least this share of the visible area whose predicted covered
+#: share passes the nominal simulation's by at least :data:`NOMINAL_NOTE_GAP`.
+NOMINAL_NOTE_AREA = 0.10
+NOMINAL_NOTE_GAP = 0.30
 
 
 def saturated_triangles(part, scanner, config, triangles, seed: int = 0) -> np.ndarray:
@@ -145,11 +149,13 @@ def saturated_triangles(part, scanner, config, triangles, seed: int = 0) -> np.n
 
 
 def prediction_summary(part, config, visible, probability, covered, saturated=None, model: str = "",
-                       threshold: float = 0.5) -> dict:
+                       threshold: float = 0.5, nominal=None) -> dict:
     """What ``vpp predict`` writes to prediction.json: the predicted covered share of the visible
     area, per face too, and (``saturated``, (T,) bool over the part's triangles) how much of the
     visible area overexposes the cameras in the nominal simulation, and how much of that the model
-    calls covered."""
+    calls covered; ``nominal`` ((T,) bool, what the nominal simulation of the pose decodes):
+    its share beside the model's, per face too, with a note where the model calls a face covered
+    that the simulation mostly does not acquire."""
     area = part.areas
     vis_area = float(area[visible].sum())
     fid = part.face_ids[visible]
@@ -166,6 +172,25 @@ def prediction_summary(part, config, visible, probability, covered, saturated=No
            "visible_area_mm2": round(vis_area, 3),
            "predicted_covered_share": round(float(area[covered].sum()) / vis_area, 4) if vis_area else 0.0,
            "faces": faces, "notes": []}
+    if nominal is not None and vis_area:
+        nom = np.asarray(nominal, bool) & visible
+        out["nominal_covered_share"] = round(float(area[nom].sum()) / vis_area, 4)
+        face_nom = np.bincount(fid, area[visible] * nom[visible], n)
+        for f in np.unique(fid):
+            faces[str(int(f))]["nominal_covered_share"] = round(float(face_nom[f] / face_area[f]), 4)
+        # faces of at least a tenth of the visible area the model calls covered by 30 points more
+        # than the simulation acquires: the model's training, not physics, is then the likelier
+        # source (a view or an exposure its training scans held few of)
+        over = [(f, v) for f, v in faces.items() if v["visible_area_mm2"] >= NOMINAL_NOTE_AREA * vis_area
+                and v["predicted_covered_share"] - v["nominal_covered_share"] >= NOMINAL_NOTE_GAP]
+        if over:
+            out["notes"].append(
+                "the model predicts much more than the nominal simulation of this pose acquires on "
+                + ", ".join(f"face {f} ({v['predicted_covered_share']:.0%} against {v['nominal_covered_share']:.0%})"
+                            for f, v in over[:6])
+                + ": the simulation is the dark-room nominal scanner, and the model learnt the twin's spread, yet a "
+                "gap this wide is more often a view or exposure the model's training scans held few of (grazing, "
+                "head-on): check it with `vpp simulate` or a scan")
     if saturated is not None and vis_area:
         sat = saturated & visible
         sat_area = float(area[sat].sum())

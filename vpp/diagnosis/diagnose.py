@@ -135,16 +135,30 @@ def check_recordings(part: Part, scanner: Scanner, recordings: list[Recording]) 
                              ": nothing to compare")
 
 
+def point_spacing(points: np.ndarray) -> float:
+    """The median distance from a point to its nearest neighbour (mm; 0 for fewer than 10
+    points): a camera's point spacing on the surface, whatever share of it was acquired."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, float)
+    if len(p) < 10:
+        return 0.0
+    d, _ = cKDTree(p).query(p, k=2)
+    return float(np.median(d[:, 1]))
+
+
 def match_density(part: Part, scanner: Scanner, recordings: list[Recording], scale: float, seed: int = 0,
                   say: Callable[[str], None] = lambda m: None, nearest=None) -> tuple[list[Recording], float]:
     """The recordings thinned to the point density of the simulations at ``scale``, and the
     fraction of points kept (1: as they are). A camera of finer resolution than the simulation's
     (a real scanner at full resolution, ``vpp simulate`` at its default scale 1 against the
     diagnosis's 0.25) gives each face many times the points, which the comparison would read as
-    physics. The density ratio is measured against the nominal simulation of each recording's
-    configuration (at half the scale, its count times 4) and rounded to a power of 4 (one halving of the camera resolution), so that
-    what an effect itself adds or removes (rarely a factor 2) is kept: only a ratio of 2 or more
-    thins, by 4^-k, the same random share of every recording (seeded)."""
+    physics. The density ratio is the square of the ratio of point spacings
+    (:func:`point_spacing`) against the nominal simulation of each recording's configuration (at
+    half the scale, twice the spacing), the median over the recordings, rounded to a power of 4
+    (one halving of the camera resolution): the spacing of what was acquired, which an effect
+    that removes part of the surface leaves as it is; only a ratio of 2 or more thins, by 4^-k,
+    the same random share of every recording (seeded)."""
     from vpp.simulation.virtual import VirtualScanner
 
     # the nominal count from scans at half the scale, 4× (points go as the square of the
@@ -156,9 +170,18 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
     # which the nominal simulation has none of): within OFF_PART_MM of it at the nominal pose
     # (``nearest``: the comparison's NearestTriangles of the part, to reuse)
     near = nearest or NearestTriangles(part.vertices, part.triangles)
-    n_rec = sum(int(np.count_nonzero(near.nearest(r.points_in_part(), OFF_PART_MM)[1] >= 0)) for r in recordings)
-    n_nom = 4 * sum(len(vs.scan(part, r.config).points) for r in recordings)
-    ratio = n_rec / max(n_nom, 1)
+    # The density is measured where points were acquired, by the spacing of neighbouring points,
+    # not by their count: an effect that costs half the surface (ambient light washing out the
+    # fringes) halves the count of a finer camera's points but leaves their spacing as it is.
+    ratios = []
+    for r in recordings:
+        pts = r.points_in_part()
+        on = pts[near.nearest(pts, OFF_PART_MM)[1] >= 0]
+        nom = vs.scan(part, r.config).points
+        s_rec, s_nom = point_spacing(on), point_spacing(nom)
+        if s_rec > 0 and s_nom > 0:
+            ratios.append((0.5 * s_nom / s_rec) ** 2)       # the nominal at half the scale: twice the spacing
+    ratio = float(np.median(ratios)) if ratios else 1.0
     k = int(np.floor(np.log(max(ratio, 1e-9)) / np.log(4.0) + 0.5)) if ratio >= 2.0 else 0
     if k < 1:
         return recordings, 1.0

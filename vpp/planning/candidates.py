@@ -173,8 +173,12 @@ def generate_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, *, n
     idx = np.flatnonzero(roi_mask)
     if len(idx) == 0:
         return []
-    areas = part.areas[idx]
-    centre = (part.barycentres[idx] * areas[:, None]).sum(0) / areas.sum()
+    # the cap is centred on what can be seen from above the table: a face looking down (the one
+    # the part stands on) would pull every cap view towards the table for nothing
+    up = idx[part.normals[idx, 2] >= -0.2]
+    seen = up if len(up) else idx
+    areas = part.areas[seen]
+    centre = (part.barycentres[seen] * areas[:, None]).sum(0) / areas.sum()
     rng = np.random.default_rng(seed)
     views: list[tuple[np.ndarray, str, float, dict]] = []
     for d in fibonacci_cap(n_cap, cap_deg):

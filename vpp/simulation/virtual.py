@@ -192,6 +192,12 @@ class VirtualScanner:
                 pts.append(r.points[ok])
                 inten.append(r.images[flat, ok])
             points, intensity = np.concatenate(pts), np.concatenate(inten)
+        # the scanner outputs only what lies in its measurement volume (a Gocator's range and
+        # field of view; with visibility's margin, ``fov_scale``): the stereo search and the
+        # projector's fringes may triangulate beyond it, a real sensor does not report those
+        inside = self.scanner.measurement_volume.contains(points)
+        if not inside.all():
+            points, intensity = points[inside], intensity[inside]
         return Scan(config, scene, points, intensity, results)
 
 
