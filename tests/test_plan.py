@@ -246,7 +246,7 @@ def test_library_call(box, tmp_path):
 
     assert d["solver"]["flange_to_scanner"] == DEFAULT_T_FLANGE_SCANNER.tolist()
     assert d["inputs"]["mesh"]["triangles"] == box.n_triangles and d["inputs"]["vpp"] == vpp.__version__
-    edges = np.linalg.norm(box.corners - np.roll(box.corners, 1, axis=1), axis=2)
+    edges = np.linalg.norm(box.corners - np.roll(box.corners, 1, axis=1), axis=2)     # (by hand)
     assert d["inputs"]["mesh"]["mean_edge_mm"] == pytest.approx(edges.mean(), abs=1e-4)
     # and writes what the command writes: plan.json (the plan's own dict), report.html, pictures
     p.write(tmp_path / "out")

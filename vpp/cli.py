@@ -521,17 +521,11 @@ def cmd_predict(args) -> int:
     return 0
 
 
-def _face_list(faces, most: int = 8) -> str:
-    """"face 3" / "faces 2, 3, 7 …" (the first ``most``)."""
-    faces = list(faces)
-    head = ", ".join(map(str, faces[:most])) + (" …" if len(faces) > most else "")
-    return f"face {head}" if len(faces) == 1 else f"faces {head}"
-
-
 def cmd_check(args) -> int:
     from vpp.errors import RecordingError
     from vpp.outdir import staged_output
     from vpp.planning.check import check_recordings, write_check
+    from vpp.planning.plan import faces_text
     from vpp.planning.roi import load_roi
     from vpp.simulation.jsonio import load_json
     from vpp.simulation.recording import load_recordings
@@ -562,14 +556,13 @@ def cmd_check(args) -> int:
                 + (f"{len(s['short'])} of {len(s['faces'])} faces short: " if s["short"] and len(s["faces"]) > 1 else "")
                 + f"{faces}; {s['required_coverage']:.0%} required)")
         if s.get("promised"):
-            line += (f"; the plan's {result.coverage_model} model predicted enough of "
-                     + _face_list(s["promised"]))
+            line += f"; the plan's {result.coverage_model} model predicted enough of " + faces_text(s["promised"], 8)
         print(line)
     if result.first_time_right is None:
         print(f"{len(recordings)} recordings; no roi.json: every face's acquired share in {args.out}/check.json")
         return 0
     verdict = ("first time right" if result.first_time_right else
-               f"not first time right: scan again {_face_list(result.short_faces, 20)}")
+               f"not first time right: scan again {faces_text(result.short_faces, 20)}")
     print(f"{verdict}; wrote {args.out}/check.json and acquired.png")
     return 0 if result.first_time_right else 2
 

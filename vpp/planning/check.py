@@ -139,16 +139,12 @@ def _note_poses_off_plan(plan: dict, recordings: Sequence, notes: list[str]) -> 
     poses = [np.asarray(p["T_part_scanner"], float) for p in plan.get("poses", []) if "T_part_scanner" in p]
     if not poses:
         return
+    from vpp.planning.reach import pose_error
+
     off = []
     for rec in recordings:
         T = np.asarray(rec.config.T_part_scanner, float)
-        near = False
-        for P in poses:
-            c = np.clip((np.trace(P[:3, :3].T @ T[:3, :3]) - 1) / 2, -1, 1)
-            if np.linalg.norm(P[:3, 3] - T[:3, 3]) <= 1.0 and np.degrees(np.arccos(c)) <= 1.0:
-                near = True
-                break
-        if not near:
+        if not any(dp <= 1.0 and dr <= 1.0 for dp, dr in (pose_error(T, P) for P in poses)):
             off.append(rec.source)
     if off:
         notes.append(f"{len(off)} of {len(recordings)} recordings were made at poses the plan does not have "
@@ -162,6 +158,7 @@ def write_check(out_dir, part: Part, scanner: Scanner, result: Check, recordings
     from pathlib import Path
 
     from vpp.planning.report import COVERED, MISSED, OTHER, _png, overview_picture, view_frame
+    from vpp.simulation.picture import annotated
 
     out = Path(out_dir)
     (out / "check.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
@@ -179,19 +176,4 @@ def write_check(out_dir, part: Part, scanner: Scanner, result: Check, recordings
     for name, behind in (("acquired.png", False), ("acquired_back.png", True)):
         d, up = view_frame(behind=behind)
         img = overview_picture(part, scanner, colors, poses, direction=d, up=up)
-        (out / name).write_bytes(_png(_annotated(img, title, legend)))
-
-
-def _annotated(img: np.ndarray, title: str, legend) -> np.ndarray:
-    """``img`` with a title line and a colour legend in its top-left corner."""
-    from PIL import Image, ImageDraw
-
-    pil = Image.fromarray(img)
-    draw = ImageDraw.Draw(pil)
-    draw.text((8, 6), title, fill=(20, 20, 20))
-    y = 22
-    for label, rgb in legend:
-        draw.rectangle([8, y + 2, 18, y + 12], fill=tuple(int(255 * x) for x in rgb))
-        draw.text((24, y), label, fill=(20, 20, 20))
-        y += 16
-    return np.asarray(pil)
+        (out / name).write_bytes(_png(annotated(img, title, legend)))

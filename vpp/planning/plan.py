@@ -172,10 +172,12 @@ def file_hash(path: str | Path | None) -> str | None:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def faces_text(faces) -> str:
-    """"face 5" or "faces 3, 4": face ids for a sentence."""
+def faces_text(faces, most: int | None = None) -> str:
+    """"face 5" or "faces 3, 4": face ids for a sentence (the first ``most``, then "…")."""
     faces = [str(f) for f in faces]
-    return ("face " if len(faces) == 1 else "faces ") + ", ".join(faces)
+    shown = faces if most is None else faces[:most]
+    return (("face " if len(faces) == 1 else "faces ") + ", ".join(shown)
+            + (" …" if len(shown) < len(faces) else ""))
 
 
 def best_effort(best: float, requirements) -> float:
@@ -639,8 +641,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     # what else made this plan: the mesh it was planned on, the simulation's camera scale, the code
     from vpp import __version__
 
-    edges = np.linalg.norm(part.corners - np.roll(part.corners, 1, axis=1), axis=2)
-    made_with = {"mesh": {"triangles": int(part.n_triangles), "mean_edge_mm": round(float(edges.mean()), 4)},
+    made_with = {"mesh": {"triangles": int(part.n_triangles), "mean_edge_mm": round(float(part.edge_lengths.mean()), 4)},
                  "simulation_scale": scale, "vpp": __version__}
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed, **made_with), covered, len(cands))
 

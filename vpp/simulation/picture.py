@@ -94,7 +94,7 @@ def picture_from_scanner(part: Part, scanner: Scanner, config: ScanConfig, color
                          path: str | Path, title: str = "", legend: list[tuple[str, tuple]] | None = None,
                          width: int = 800) -> None:
     """Write a PNG of the part coloured per triangle, seen from the scanner's projector centre."""
-    from PIL import Image, ImageDraw
+    from PIL import Image
 
     view = config.T_part_scanner.copy()
     vol = scanner.measurement_volume
@@ -113,6 +113,14 @@ def picture_from_scanner(part: Part, scanner: Scanner, config: ScanConfig, color
     for ring in (c[:4], c[4:]):
         lines.append(np.vstack([ring, ring[:1]]))
     img = render_view(part, view, colors, focal, (width, height), lines)
+    Image.fromarray(annotated(img, title, legend)).save(path)
+
+
+def annotated(img: np.ndarray, title: str = "", legend: list[tuple[str, tuple]] | None = None) -> np.ndarray:
+    """``img`` (H, W, 3) uint8 with a title line and a colour legend (label, RGB in 0–1) in its
+    top-left corner."""
+    from PIL import Image, ImageDraw
+
     pil = Image.fromarray(img)
     draw = ImageDraw.Draw(pil)
     y = 6
@@ -123,7 +131,7 @@ def picture_from_scanner(part: Part, scanner: Scanner, config: ScanConfig, color
         draw.rectangle([8, y + 2, 18, y + 12], fill=tuple(int(255 * x) for x in rgb))
         draw.text((24, y), label, fill=(20, 20, 20))
         y += 16
-    pil.save(path)
+    return np.asarray(pil)
 
 
 def colormap(values: np.ndarray) -> np.ndarray:
