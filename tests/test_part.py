@@ -286,3 +286,12 @@ def test_a_coarse_mesh_is_subdivided_when_asked_and_keeps_its_faces(tmp_path):
     write_mesh_ply(tmp_path / "open.ply", m.vertices, m.faces[1:], fid[1:])
     (note,) = mesh_notes(load_part(tmp_path / "open.ply"))
     assert "open.ply: the mesh is open (3 edges belong to one triangle only)" in note
+
+
+def test_a_triangle_cap_that_overrides_an_edge_length_given_says_so():
+    said = []
+    part = load_part(EXAMPLES / "pocket" / "part.step", edge_length=1.0, max_triangles=2000, progress=said.append)
+    assert part.n_triangles < 20000 and any("overrides the edge length asked" in m for m in said)
+    said.clear()
+    load_part(EXAMPLES / "pocket" / "part.step", edge_length=None, max_triangles=2000, progress=said.append)
+    assert any("--edge-length sets it" in m for m in said)

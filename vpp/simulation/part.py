@@ -447,6 +447,7 @@ def _load_step(path: Path, edge_length: float | None, chord_error: float, progre
                 raise PartError(f"{path}: the STEP file contains no surfaces (no solid or surface model)")
             names, colors = _face_labels(gmsh, surfaces)
             if max_triangles is not None:
+                given = edge_length is not None
                 asked = EDGE_LENGTH_MM if edge_length is None else edge_length
                 area = float(sum(gmsh.model.occ.getMass(2, t) for t in surfaces))
                 edge_length = mesh_edge_length(area, edge_length, max_triangles)
@@ -454,7 +455,9 @@ def _load_step(path: Path, edge_length: float | None, chord_error: float, progre
                     say(f"{area:,.0f} mm² of surface: {asked:g} mm would give "
                         f"~{area / (_TRIANGLE_AREA * asked * asked):,.0f} triangles; meshing at "
                         f"{edge_length:.2f} mm for about {max_triangles:,} (curved faces get more "
-                        f"for the chord error; --edge-length sets it)")
+                        + ("for the chord error; the triangle cap, --max-triangles, overrides the edge length "
+                           "asked: raise the cap to keep it)" if given else
+                           "for the chord error; --edge-length sets it)"))
             product = step_product_name(text) or (path.parent.name if path.stem == "part" else path.stem)
             sizes = _curvature_sizes(gmsh, edge_length, chord_error)
             gmsh.model.mesh.setSizeCallback(lambda dim, tag, x, y, z, lc: sizes.get((dim, tag), edge_length))
