@@ -522,7 +522,6 @@ def cmd_predict(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from vpp.errors import RecordingError
     from vpp.outdir import staged_output
     from vpp.planning.check import check_recordings, write_check
     from vpp.planning.plan import faces_text
@@ -540,10 +539,7 @@ def cmd_check(args) -> int:
             raise ConfigError(f"{args.plan}: not a plan.json (an object with 'poses' and 'specs')")
     part = _load_part(args, say)
     roi = load_roi(args.roi, part) if args.roi else None
-    try:
-        result = check_recordings(part, scanner, recordings, roi, plan, progress=say)
-    except ValueError as exc:
-        raise RecordingError(f"{args.recordings}: {exc}") from None
+    result = check_recordings(part, scanner, recordings, roi, plan, progress=say)   # (load_recordings gave ≥ 1)
     with staged_output(args.out) as out:
         write_check(out, part, scanner, result, recordings)
     for note in result.notes:

@@ -186,7 +186,7 @@ def match_density(part: Part, scanner: Scanner, recordings: list[Recording], sca
     if k < 1:
         return recordings, 1.0
     keep = 4.0 ** -k
-    say(f"the recordings have {ratio:.1f}× the points of the simulation at scale {scale:g}: a finer camera; "
+    say(f"the recordings have {ratio:.1f}× the point density of the simulation at scale {scale:g}: a finer camera; "
         f"each is thinned to {keep:.3g} of its points (or give --scale {min(1.0, scale * 2 ** k):g})")
     rng = np.random.default_rng([seed, 11])
     out = []
