@@ -36,6 +36,35 @@ def test_closest_point_on_triangle_matches_brute_force(rng):
         assert got <= best + 1e-12 and best - got < 0.02
 
 
+def test_closest_point_on_degenerate_triangles(rng):
+    """Collinear corners, two equal corners, three equal corners: the nearest point of the
+    triangle's edges (a dense sampling of them), never NaN; the same answers as before for the
+    proper triangles beside them."""
+    n = 300
+    a, d = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    kind = np.arange(n) % 4
+    b = np.where((kind == 1)[:, None], a, a + d)                      # 1: a = b
+    c = np.where((kind == 0)[:, None], a + rng.uniform(-1, 2, (n, 1)) * d,   # 0: collinear
+                 np.where((kind == 2)[:, None], a, rng.normal(size=(n, 3))))  # 2: c = a
+    b = np.where((kind == 3)[:, None], a, b)
+    c = np.where((kind == 3)[:, None], a, c)                          # 3: a = b = c
+    p = rng.normal(size=(n, 3)) * 2
+    with np.errstate(all="raise"):
+        q = closest_point_on_triangles(p, a, b, c)
+    assert np.isfinite(q).all()
+    s = np.linspace(0, 1, 2001)[:, None]
+    for i in range(n):
+        edges = np.concatenate([a[i] + s * (b[i] - a[i]), b[i] + s * (c[i] - b[i]), c[i] + s * (a[i] - c[i])])
+        best = np.linalg.norm(edges - p[i], axis=1).min()
+        got = np.linalg.norm(q[i] - p[i])
+        assert got <= best + 1e-12 and best - got < 2e-3 * np.linalg.norm(d[i]) + 1e-12, (kind[i], got, best)
+    # a proper triangle's answer does not move when degenerate ones share the call
+    good = rng.normal(size=(3, 50, 3))
+    alone = closest_point_on_triangles(p[:50], *good)
+    mixed = closest_point_on_triangles(np.concatenate([p[:50], p]), *(np.concatenate([g, x]) for g, x in zip(good, (a, b, c))))
+    assert np.array_equal(alone, mixed[:50])
+
+
 def test_covered_triangles_equal_brute_force(stair, rng):
     pts = stair.barycentres[rng.choice(stair.n_triangles, 300)] + rng.normal(scale=0.25, size=(300, 3))
     got = covered_triangles(stair, pts, 0.3)

@@ -68,6 +68,8 @@ import casadi as ca
 import numpy as np
 from scipy.spatial import cKDTree
 
+from vpp.simulation.geometry import closest_point_on_triangles
+
 # --- the UR5e ---------------------------------------------------------------------------------
 
 #: Standard DH parameters of the UR5e in mm / rad (Universal Robots support article 45257).
@@ -184,13 +186,6 @@ def _dot(a, b):
     return np.einsum("...i,...i->...", a, b)
 
 
-def _point_segment_distance(p, a, b):
-    """Distances (M,) from points p (M, 3) to segments a–b ((M, 3) each, possibly degenerate)."""
-    d = b - a
-    t = np.clip(_dot(p - a, d) / np.maximum(_dot(d, d), 1e-300), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[:, None] * d), axis=1)
-
-
 def _segment_segment_distance(p0, p1, a, b):
     """Distances (M,) between the segment p0–p1 ((3,), not degenerate) and segments a–b ((M, 3)
     each; degenerate ones are points). Ericson, Real-Time Collision Detection §5.1.9."""
@@ -217,15 +212,9 @@ def _inside(x, A, B, C, n):
 
 def _point_triangle_distance(p, A, B, C):
     """Distances (M,) from the point p (3,) to triangles ABC ((M, 3) each; degenerate ones
-    allowed): to the plane where p projects inside, else to the nearest edge."""
-    n = np.cross(B - A, C - A)
-    nn = np.maximum(_dot(n, n), 1e-300)
-    h = _dot(p - A, n) / nn
-    x = p - h[:, None] * n
+    allowed: the nearest of their edges)."""
     P = np.broadcast_to(p, A.shape)
-    edges = np.minimum(np.minimum(_point_segment_distance(P, A, B), _point_segment_distance(P, B, C)),
-                       _point_segment_distance(P, C, A))
-    return np.where(_inside(x, A, B, C, n), np.abs(h) * np.sqrt(nn), edges)
+    return np.linalg.norm(closest_point_on_triangles(P, A, B, C) - P, axis=1)
 
 
 def segment_triangle_distance(p0, p1, tri: np.ndarray) -> np.ndarray:

@@ -13,8 +13,22 @@ from __future__ import annotations
 import numpy as np
 
 
+def closest_point_on_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 3) closest points on segments a–b (N, 3 each; a segment whose ends coincide is a
+    point) to points p (N, 3)."""
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.einsum("ij,ij->i", p - a, d) / np.einsum("ij,ij->i", d, d)
+    t = np.clip(np.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0), 0.0, 1.0)
+    return a + t[:, None] * d
+
+
 def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(N, 3) closest points on triangles (a, b, c) (N, 3 each) to points p (N, 3)."""
+    """(N, 3) closest points on triangles (a, b, c) (N, 3 each) to points p (N, 3).
+
+    A degenerate triangle (collinear corners, two or three of them equal: its area under 1e-6 of
+    |ab|·|ac|) is the union of its edges, and the nearest point of its three edges is returned;
+    the region test would divide by its zero area."""
     ab, ac, ap = b - a, c - a, p - a
     d1 = np.einsum("ij,ij->i", ab, ap)
     d2 = np.einsum("ij,ij->i", ac, ap)
@@ -34,20 +48,30 @@ def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: n
         t_ab = d1 / (d1 - d3)
         t_ac = d2 / (d2 - d6)
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-    out = a + v_in[:, None] * ab + w_in[:, None] * ac  # interior
-    # Regions, applied from the least to the most specific so that later ones win.
-    m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
-    out[m] = b[m] + t_bc[m, None] * (c[m] - b[m])
-    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    out[m] = a[m] + t_ac[m, None] * ac[m]
-    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    out[m] = a[m] + t_ab[m, None] * ab[m]
-    m = (d6 >= 0) & (d5 <= d6)
-    out[m] = c[m]
-    m = (d3 >= 0) & (d4 <= d3)
-    out[m] = b[m]
-    m = (d1 <= 0) & (d2 <= 0)
-    out[m] = a[m]
+        out = a + v_in[:, None] * ab + w_in[:, None] * ac  # interior
+        # Regions, applied from the least to the most specific so that later ones win.
+        m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        out[m] = b[m] + t_bc[m, None] * (c[m] - b[m])
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out[m] = a[m] + t_ac[m, None] * ac[m]
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out[m] = a[m] + t_ab[m, None] * ab[m]
+        m = (d6 >= 0) & (d5 <= d6)
+        out[m] = c[m]
+        m = (d3 >= 0) & (d4 <= d3)
+        out[m] = b[m]
+        m = (d1 <= 0) & (d2 <= 0)
+        out[m] = a[m]
+    # va + vb + vc = |ab|²|ac|² − (ab·ac)² = |ab × ac|², the squared double area
+    area2 = va + vb + vc
+    deg = ~(area2 > 1e-12 * np.einsum("ij,ij->i", ab, ab) * np.einsum("ij,ij->i", ac, ac)) \
+        | ~np.isfinite(out).all(axis=1)
+    if deg.any():
+        pd, ad, bd, cd = p[deg], a[deg], b[deg], c[deg]
+        q = np.stack([closest_point_on_segments(pd, ad, bd), closest_point_on_segments(pd, bd, cd),
+                      closest_point_on_segments(pd, cd, ad)])
+        k = np.argmin(np.linalg.norm(q - pd[None], axis=2), axis=0)
+        out[deg] = q[k, np.arange(len(k))]
     return out
 
 
