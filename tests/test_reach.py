@@ -154,23 +154,40 @@ def test_chained_joints_reach_the_same_poses_without_full_turns(robot, rng):
 
 def test_ik_takes_the_elbow_up_branch_where_elbow_down_goes_through_the_table():
     """A flange pose whose nearest branch (the seed given) puts the elbow 37 mm above the table,
-    inside a housing's radius: IK answers the elbow-up branch of the same pose instead, and a
-    robot reaching it only elbow-down (that branch's joint limits) answers not reachable."""
-    from vpp.planning.reach import TABLE_CLEARANCE_MM, clear_of_table, joint_origins
+    inside its housing's 75 mm radius: IK answers the elbow-up branch of the same pose instead,
+    and a robot reaching it only elbow-down (that branch's joint limits) answers not reachable."""
+    from vpp.planning.reach import TABLE_CLEARANCE_MM, clear_of_table, joint_origins, table_gaps
 
     q_down = np.array([math.pi, 0.3, -1.2, -0.5, -math.pi / 2, 0.0])
-    assert joint_origins(q_down)[1, 2] == pytest.approx(162.5 - 425.0 * math.sin(0.3))   # the elbow, closed form
+    elbow_z = 162.5 - 425.0 * math.sin(0.3)
+    assert joint_origins(q_down)[1, 2] == pytest.approx(elbow_z)   # the elbow, closed form
+    # the elbow housing's capsule runs along the elbow axis (horizontal here): its lowest point
+    # is the elbow's height less its 75 mm radius
+    assert table_gaps(q_down)[2] == pytest.approx(elbow_z - 75.0)
     assert not clear_of_table(q_down)
     robot = Robot()
     T = np.linalg.inv(robot.T_base_part) @ fk(q_down) @ robot.T_flange_scanner
     r = robot.ik(T, q0=q_down)
-    assert r.ok and clear_of_table(r.q) and joint_origins(r.q)[1:4, 2].min() >= TABLE_CLEARANCE_MM
+    assert r.ok and clear_of_table(r.q) and table_gaps(r.q).min() >= TABLE_CLEARANCE_MM
     assert r.position_error_mm <= 0.01 and r.q[2] > 0 > q_down[2]           # the elbow bent the other way
     # joint limits that admit only that branch's neighbourhood: no solution clear of the table
     low = Robot(limits=np.stack([q_down - 0.3, q_down + 0.3], axis=1))
     r = low.ik(T, q0=q_down)
     assert not r.ok and r.position_error_mm <= 0.01 and not clear_of_table(r.q)
     assert r.why == "table" and r.links == ()
+
+
+def test_a_housing_near_the_table_is_caught_where_its_joint_point_is_clear():
+    """The elbow 60 mm above the table: its joint point clears the former 50 mm rule, but the
+    75 mm housing reaches 15 mm into the table; lifted to 75 + 10 mm it is clear, at 84 mm not."""
+    from vpp.planning.reach import clear_of_table, joint_origins, table_gaps
+
+    for elbow_z, clear in ((60.0, False), (84.0, False), (86.0, True)):
+        q1 = math.asin((162.5 - elbow_z) / 425.0)          # the upper arm tilted down to put the elbow there
+        q = np.array([math.pi, q1, -q1 - 0.2, -math.pi / 2, -math.pi / 2, 0.0])   # the forearm rising from it
+        assert joint_origins(q)[1, 2] == pytest.approx(elbow_z)
+        assert table_gaps(q).min() == pytest.approx(elbow_z - 75.0)
+        assert clear_of_table(q) is clear
 
 
 # --- the links against the part -----------------------------------------------------------------

@@ -728,7 +728,7 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
     scanned at the scanner's default exposure unless ``candidate_options`` names exposures (see
     the module docstring). ``rejected``: a dict that gets the number of poses (views) the robot
     cannot take by reason: ``"reach"`` (out of reach or joint limits), ``"table"`` (every
-    solution puts the elbow or a wrist into the table), ``"part"`` (every solution clear of the
+    solution puts a link's capsule into the table), ``"part"`` (every solution clear of the
     table puts a link into the part)."""
     options = dict(candidate_options or {})
     if coverage == "fov":

@@ -47,7 +47,7 @@ to the reference configuration. The analytic branches are only seeds: IPOPT is w
 joint limits (the ±360° joints are shifted by 2π to the representative nearest the reference)
 and what the acceptance test (position error ≤ 0.01 mm, rotation error ≤ 0.01°) is applied to.
 A cheap necessary condition (the wrist centre within the arm's annulus around the shoulder)
-rejects far targets before any solve. A solution is accepted only where the elbow and wrists
+rejects far targets before any solve. A solution is accepted only where the link capsules
 stay :data:`TABLE_CLEARANCE_MM` above the table (the base's mounting plane, z = 0) and, where the
 robot knows the part (:meth:`Robot.avoiding`; the planner attaches it), where the arm's links stay
 :data:`LINK_CLEARANCE_MM` clear of the part (:func:`links_clear_of`, the capsules of
@@ -88,10 +88,11 @@ Q_HOME = np.array([math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 
 POSITION_TOL_MM = 0.01
 ROTATION_TOL_DEG = 0.01
 
-#: The arm's joints (elbow, wrists) must stay this far above the table, the base's mounting
-#: plane z = 0 (a UR5e's elbow and wrist housings are about 45–60 mm in radius): a solution that
-#: puts the elbow through the table is no solution, and IK tries the other branches.
-TABLE_CLEARANCE_MM = 50.0
+#: The arm's link capsules (:data:`LINKS`: the housings and tubes, radius included) must stay
+#: this far above the table, the base's mounting plane z = 0: a solution that puts the elbow
+#: housing through the table is no solution, and IK tries the other branches. The same margin
+#: as against the part (:data:`LINK_CLEARANCE_MM`).
+TABLE_CLEARANCE_MM = 10.0
 
 
 def joint_origins(q: np.ndarray) -> np.ndarray:
@@ -99,12 +100,19 @@ def joint_origins(q: np.ndarray) -> np.ndarray:
     return joint_frames(q)[:, :3, 3]
 
 
+def table_gaps(q: np.ndarray) -> np.ndarray:
+    """(6,) heights (mm) of the lowest point of each link capsule of :data:`LINKS` above the
+    table z = 0: its axis's lower end less its radius (a capsule's lowest point lies below the
+    lower end of its axis)."""
+    return link_segments(q)[:, :, 2].min(axis=1) - LINK_RADII_MM
+
+
 def clear_of_table(q: np.ndarray, clearance_mm: float = TABLE_CLEARANCE_MM) -> bool:
-    """The elbow and the wrists (DH frames 2–4; the links between them are straight, so they
-    stay above the plane where their ends do) at least ``clearance_mm`` above the table, z = 0.
-    The wrist 3 and flange sit at the scanner, whose body the candidates check against the
-    table themselves (:func:`vpp.planning.candidates.body_collides`)."""
-    return bool(np.all(joint_origins(q)[1:4, 2] >= clearance_mm))
+    """Every link capsule of :data:`LINKS` (shoulder to wrist 2, radii included) at least
+    ``clearance_mm`` above the table, z = 0 (:func:`table_gaps`). Wrist 3 and the flange sit
+    in the scanner's mount, whose body the candidates check against the table themselves
+    (:func:`vpp.planning.candidates.body_collides`)."""
+    return bool(np.all(table_gaps(q) >= clearance_mm))
 
 
 # --- the arm's links against the part ---------------------------------------------------------
@@ -556,7 +564,7 @@ class IKResult:
         q: (6,) joint angles, rad (the best found, even where ``ok`` is False; NaN when the
             pre-filter rejected the target without solving).
         ok: the target is reachable: within the joint limits, position error ≤ 0.01 mm and
-            rotation error ≤ 0.01°, the elbow and wrists :data:`TABLE_CLEARANCE_MM` above the
+            rotation error ≤ 0.01°, the link capsules :data:`TABLE_CLEARANCE_MM` above the
             table (:func:`clear_of_table`) and, where the robot knows the part, the links
             :data:`LINK_CLEARANCE_MM` clear of it (:func:`links_clear_of`).
         position_error_mm, rotation_error_deg: FK(q) against the target flange pose.
@@ -564,7 +572,7 @@ class IKResult:
         why: None where ok, else why not, from the seeds' solutions: ``"part"`` where one
             reproduced the pose clear of the table but every such one puts a link into the part
             (``q`` is then one of them), ``"table"`` where one reproduced the pose but every such
-            one puts the elbow or a wrist into the table, else ``"reach"`` (out of reach or the
+            one puts a link (its capsule) into the table, else ``"reach"`` (out of reach or the
             joint limits).
         links: the links (:data:`LINK_NAMES`) that hit the part where ``why == "part"``.
     """
