@@ -279,3 +279,47 @@ def test_a_part_beyond_the_robot_s_reach_is_blamed_on_its_placement(tmp_path, ca
                "--coverage", "fov", "--edge-length", "4", "--part-in-base", "3000", "0", "0"])
     err = capsys.readouterr().err
     assert rc == 2 and "no candidate pose is reachable by the robot: the part stands 3000 mm from its base" in err
+
+
+def test_the_scanner_mount_is_read_three_ways_and_the_joints_are_for_it(tmp_path, capsys):
+    """``--scanner-mount``: 3 numbers, 16 numbers or a JSON file give T_flange_scanner; the plan's
+    joints put the scanner, on that mount, at every planned pose (forward kinematics)."""
+    from vpp.cli import _scanner_mount, main
+    from vpp.planning.reach import fk
+
+    assert np.array_equal(_scanner_mount(["0", "0", "120"])[:3, 3], [0, 0, 120])
+    R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, (10.0, -5.0, 95.0)
+    assert np.array_equal(_scanner_mount([str(v) for v in T.ravel()]), T)
+    (tmp_path / "mount.json").write_text(json.dumps({"T_flange_scanner": T.tolist()}))
+    assert np.array_equal(_scanner_mount([str(tmp_path / "mount.json")]), T)
+    out = tmp_path / "out"
+    rc = main(["plan", str(POCKET / "part.step"), "--roi", str(POCKET / "roi.json"), "--out", str(out), "-q",
+               "--coverage", "fov", "--edge-length", "4", "--scanner-mount", str(tmp_path / "mount.json")])
+    assert rc in (0, 2), capsys.readouterr().err
+    d = json.loads((out / "plan.json").read_text())
+    assert np.allclose(d["solver"]["flange_to_scanner"], T)
+    # a plan.json is a mount file too: its solver.flange_to_scanner
+    assert np.allclose(_scanner_mount([str(out / "plan.json")]), T)
+    T_base_part = np.array(d["solver"]["part_in_base"])
+    assert d["poses"]
+    for p in d["poses"]:
+        got = fk(np.radians(p["joints_deg"])) @ T
+        assert np.abs(got[:3, 3] - (T_base_part @ np.array(p["T_part_scanner"]))[:3, 3]).max() < 0.01
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--scanner-mount", "0", "80"], "takes X Y Z"),
+    (["--scanner-mount", *map(str, (2 * np.eye(4)).ravel())], "not a rigid transform"),
+    (["--scanner-mount", "missing.json"], "missing.json: no such file"),
+    (["--scanner-mount", "0", "0", "80", "--no-robot"], "drop --no-robot"),
+])
+def test_a_bad_scanner_mount_is_refused_before_any_work(tmp_path, capsys, monkeypatch, flags, message):
+    from vpp.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out"
+    rc = main(["plan", str(POCKET / "part.step"), "--roi", str(POCKET / "roi.json"), "--out", str(out), *flags])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1 and not out.exists(), err

@@ -223,6 +223,59 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _scanner_mount(values: list[str] | None):
+    """``--scanner-mount``: ``T_flange_scanner`` from three numbers (the scanner's origin on the
+    flange, mm, its axes the flange's), sixteen (a 4x4 transform, row by row) or a JSON file
+    holding a 4x4 (a list of rows, ``{"T_flange_scanner": ...}``, or a plan.json whose
+    ``solver.flange_to_scanner`` gives it). None: the default mount."""
+    if not values:
+        return None
+    src = "--scanner-mount"
+    if len(values) == 1 and not _is_number(values[0]):
+        path = Path(values[0])
+        src = f"{path}"
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise VppErrorArg(f"{path}: no such file (--scanner-mount)") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise VppErrorArg(f"{path}: not readable as JSON ({exc}) (--scanner-mount)") from None
+        if isinstance(data, dict):
+            data = data.get("T_flange_scanner", (data.get("solver") or {}).get("flange_to_scanner"))
+        try:
+            T = np.array(data, float)
+        except (TypeError, ValueError):
+            T = np.zeros(0)
+        if T.shape != (4, 4):
+            raise VppErrorArg(f"{path}: --scanner-mount needs a 4x4 transform (a list of 4 rows, "
+                              f"'T_flange_scanner', or a plan.json's solver.flange_to_scanner)")
+    else:
+        if not all(_is_number(v) for v in values) or len(values) not in (3, 16):
+            raise VppErrorArg("--scanner-mount takes X Y Z (mm), 16 numbers (a 4x4 transform, row by row) or a "
+                              f"JSON file, got {' '.join(values)}")
+        nums = [float(v) for v in values]
+        T = np.eye(4)
+        if len(nums) == 3:
+            T[:3, 3] = nums
+        else:
+            T = np.array(nums).reshape(4, 4)
+    if not np.all(np.isfinite(T)):
+        raise VppErrorArg(f"{src}: the scanner mount has NaN or infinite entries")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
+        raise VppErrorArg(f"{src}: the scanner mount is not a rigid transform (its rotation must be orthonormal "
+                          "with determinant +1, its last row 0 0 0 1)")
+    return T
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
 def cmd_plan(args) -> int:
     from vpp.planning.plan import file_hash, plan
     from vpp.planning.report import write_plan
@@ -237,9 +290,12 @@ def cmd_plan(args) -> int:
     if not (np.all(np.isfinite(args.part_in_base or [0.0])) and math.isfinite(args.part_yaw)):
         raise VppErrorArg(f"--part-in-base and --part-yaw must be finite numbers, got "
                           f"{' '.join(map(str, args.part_in_base or ['(default)']))} and {args.part_yaw}")
+    if args.scanner_mount and args.no_robot:
+        raise ConfigError("--scanner-mount places the scanner on the robot's flange: drop --no-robot")
     if (args.setups > 1 or args.part_up == "auto") and args.no_robot:
         raise ConfigError("--setups and --part-up auto need the robot cell (the part is placed on the table in "
                           "it): drop --no-robot")
+    mount = _scanner_mount(args.scanner_mount)
     scanner = _load_scanner(args)
     part = _load_part(args, say)
     roi = load_roi(args.roi, part)
@@ -249,7 +305,7 @@ def cmd_plan(args) -> int:
 
         at = args.part_in_base if args.part_in_base else DEFAULT_T_BASE_PART[:3, 3]
         robot = Robot(part_in_base=part_placement(at, "+z" if args.part_up == "auto" else args.part_up,
-                                                  args.part_yaw))
+                                                  args.part_yaw), flange_to_scanner=mount)
     predictor = None
     if args.coverage == "learned":
         from vpp.coverage.predict import load_predictor
@@ -691,6 +747,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the part axis that points up in the cell: the part laid on another face "
                         "(default +z: as in the CAD; auto: the placement whose reachable poses can see "
                         "the most specs, of the six axes up, each at four quarter turns)")
+    p.add_argument("--scanner-mount", nargs="+", default=None, metavar="X",
+                   help="the scanner on the robot's flange, T_flange_scanner: X Y Z (mm, the scanner's axes "
+                        "the flange's), 16 numbers (a 4x4 transform, row by row), or a JSON file (a 4x4, "
+                        "{\"T_flange_scanner\": ...}, or a plan.json: its solver.flange_to_scanner); "
+                        "default 0 0 80")
     p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
                    help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
     p.add_argument("--setups", type=int, default=1, metavar="N",

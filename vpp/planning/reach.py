@@ -621,6 +621,11 @@ class Robot:
                 raise ValueError(f"Robot: {name} must be a 4x4 transform, got shape {T.shape}")
             if not np.all(np.isfinite(T)):
                 raise ValueError(f"Robot: {name} has NaN or infinite entries")
+            R = T[:3, :3]
+            if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0
+                    or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12):
+                raise ValueError(f"Robot: {name} is not a rigid transform (its rotation must be orthonormal "
+                                 f"with determinant +1, its last row 0 0 0 1)")
         self.T_scanner_flange = _inv(self.T_flange_scanner)
         self.limits = np.array(UR5E_LIMITS if limits is None else limits, float)
         self.q_reference = np.array(Q_HOME if q_reference is None else q_reference, float)
