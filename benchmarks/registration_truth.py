@@ -12,7 +12,10 @@ each registration:
 
 - ``origin``: the fit before session 24 (``register.icp(centred=False)``), what the executions
   and the datasets used;
-- ``centred``: the fit now (rotation about the cloud's centroid in mm, no pair within ε_d trimmed);
+- ``centred``: the fit of session 24 (rotation about the cloud's centroid in mm, no pair within ε_d
+  trimmed);
+- ``normals``: the fit now, session 25: ``centred`` and a pair kept only where the cloud's normal
+  at the point agrees with its triangle's within ``register.NORMAL_DEG``;
 - ``none``: the nominal pose, no registration.
 
 and reports, per visit (the union of its exposures), the share of the truly covered triangles
@@ -54,6 +57,32 @@ DEFAULT_PLAN = ROOT / "benchmarks/results/plan_s18_stair_r12x7_max3_scale025.pla
 FEW = 100
 
 
+def visit_scans(part, scanner, poses, visit, draw, args):
+    """The visit's scans on the twin (one setup per draw, as the executions): each exposure's points
+    in the part frame at the nominal pose, the true correction T · ΔT · T⁻¹, and the theoretically
+    visible triangles; read from ``args.cache`` where a former run kept them."""
+    k = visit[0]
+    T = poses[k][0]
+    path = None
+    if args.cache:
+        key = f"{args.part}_{Path(args.plan).stem}_s{args.scale:g}_e{args.edge_length:g}_d{draw}_v{k}.npz"
+        path = Path(args.cache) / key
+        if path.exists():
+            with np.load(path) as z:
+                return [z[f"points_{i}"] for i in range(int(z["n"]))], z["C"], z["visible"]
+    twin = RealityTwin(scanner, seed=10_000 * draw + k, scale=args.scale, setup_seed=10_000 * draw)
+    scans = twin.scan_exposures(part, ScanConfig(T, poses[k][1]), [poses[i][1] for i in visit])
+    C = T @ scans[0].scene.extra["pose_error"] @ np.linalg.inv(T)     # the true correction
+    vis = visible(part, scanner, ScanConfig(T, poses[k][1]))
+    clouds = [s.config.to_part(s.points) for s in scans]
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, n=len(clouds), C=C, visible=vis, **{f"points_{i}": c for i, c in enumerate(clouds)})
+        tmp.replace(path)
+    return clouds, C, vis
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--part", default="stair")
@@ -62,6 +91,9 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.25)
     ap.add_argument("--edge-length", type=float, default=1.0)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/registration_truth.json"))
+    ap.add_argument("--cache", default=None, metavar="DIR",
+                    help="keep each visit's scans (points, true correction, visible triangles) in DIR and "
+                         "read them from there when run again: the fits compared without scanning")
     args = ap.parse_args()
     ex = ROOT / "vpp/data/examples" / args.part
     part = load_part(ex / "part.step", edge_length=args.edge_length)
@@ -71,7 +103,8 @@ def main() -> None:
     poses = [(np.asarray(q["T_part_scanner"]), float(q["exposure_us"]))
              for q in json.loads(Path(args.plan).read_text())["poses"]]
     fits = {"origin": lambda p: icp(part, p, distance=md, centred=False).T,
-            "centred": lambda p: icp(part, p, distance=md).T,
+            "centred": lambda p: icp(part, p, distance=md, normal_deg=None).T,
+            "normals": lambda p: icp(part, p, distance=md).T,
             "none": lambda p: np.eye(4)}
     visits, draws = [], []
     print(f"{'draw':>4}{'visit':>6}{'true mm':>8}" + "".join(f"{k + ' lost':>13}{k + ' gained':>15}" for k in fits))
@@ -85,15 +118,11 @@ def main() -> None:
             k = visit[0]
             T = poses[k][0]
             t0 = time.perf_counter()
-            twin = RealityTwin(scanner, seed=10_000 * draw + k, scale=args.scale, setup_seed=10_000 * draw)
-            scans = twin.scan_exposures(part, ScanConfig(T, poses[k][1]), [poses[i][1] for i in visit])
-            C = T @ scans[0].scene.extra["pose_error"] @ np.linalg.inv(T)     # the true correction
-            vis = visible(part, scanner, ScanConfig(T, poses[k][1]))
+            clouds, C, vis = visit_scans(part, scanner, poses, visit, draw, args)
             truth = np.zeros(part.n_triangles, bool)
             union = {name: np.zeros(part.n_triangles, bool) for name in fits}
             true_mm = []
-            for s in scans:
-                pts = s.config.to_part(s.points)
+            for pts in clouds:
                 if len(pts) == 0:
                     continue
                 truth |= covered_triangles(part, transform(pts, C), mask=vis)
@@ -105,7 +134,7 @@ def main() -> None:
             for name in fits:
                 execution[name] |= union[name]
             n = max(int(truth.sum()), 1)
-            row = {"draw": draw, "visit": k, "scans": len(scans), "truly_covered": int(truth.sum()),
+            row = {"draw": draw, "visit": k, "scans": len(clouds), "truly_covered": int(truth.sum()),
                    "true_correction_mm": float(np.mean(true_mm)) if true_mm else 0.0,
                    "seconds": time.perf_counter() - t0}
             for name in fits:

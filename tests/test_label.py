@@ -143,6 +143,29 @@ def test_icp_recovers_an_error_only_a_few_faces_show(stair, rng):
     assert np.sqrt(np.mean(np.sum((back - pts) ** 2, axis=1))) < 0.02
 
 
+def test_the_table_beside_a_wall_does_not_pull_the_fit():
+    """A box on a table, scanned at its true pose: its top, a few points on its +y and +x walls,
+    and the table beside the +y wall's foot. The table's points within ε_d of the wall's plane lie
+    on one side of it only, and pulled the fit 0.05–0.07 mm along −y (each step bringing more of
+    them within reach; on the twin's stair, up to 0.9 mm). With pairs kept only where the cloud's
+    normal agrees with the triangle's, the fit stays put."""
+    from scenes import faced_box
+
+    part = faced_box(subdivisions=3)
+    rng = np.random.default_rng(1)
+
+    def on(n, x, y, z):
+        return np.stack([rng.uniform(*v, n) if isinstance(v, tuple) else np.full(n, v) for v in (x, y, z)], 1)
+
+    pts = np.concatenate([on(4000, (-29, 29), (-19, 19), 25.0), on(150, (-29, 29), 20.0, (1, 24)),
+                          on(150, 30.0, (-19, 19), (1, 24)), on(6000, (-29, 29), (20.0, 50.0), 0.0)])
+    pts += rng.normal(scale=0.01, size=pts.shape)
+    before = icp(part, pts, normal_deg=None)
+    now = icp(part, pts)
+    assert before.T[1, 3] < -0.04                       # the slide this guards against
+    assert np.abs(now.T[:3, 3]).max() < 0.01 and now.rotation_deg < 0.005
+
+
 def test_a_recording_millimetres_off_its_nominal_pose_is_registered_coarse_to_fine(stair):
     """A recording whose config pose is 3 mm off (a hand–eye calibration error): the fine ICP
     (2 mm reach, pairs beyond 3× the median residual left out) leaves it off, since most points

@@ -62,6 +62,31 @@ DAMPING = 1e-3
 #: points lie on their planes the median residual is near zero, and 3 × the median would drop the
 #: few points on the faces across the pose error, the only ones that show it.
 TRIM_FLOOR_MM = 0.3
+#: A pair counts only where the cloud's own normal at the point (:func:`point_normals`) is within
+#: this of its triangle's (either sign): the table and the clamps beside a wall's foot lie within
+#: ε_d of the wall's plane on one side only, and pulled the fit along the wall's normal by up to
+#: a millimetre, a step a visit (``benchmarks/RESULTS.md``, session 25). Rusinkiewicz & Levoy,
+#: "Efficient variants of the ICP algorithm" (2001), list it among the pair rejections.
+NORMAL_DEG = 45.0
+
+
+def point_normals(points: np.ndarray, k: int = 12, planarity: float = 0.1) -> np.ndarray:
+    """(N, 3) unit normals of a point cloud (up to sign): the least principal axis of each point's
+    ``k`` nearest neighbours; NaN where the neighbourhood is not flat (its least variance over
+    ``planarity`` of the middle one) or too small."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, float)
+    out = np.full(pts.shape, np.nan)
+    if len(pts) < k:
+        return out
+    _, idx = cKDTree(pts).query(pts, k=k)
+    nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb) / k
+    lam, vec = np.linalg.eigh(cov)
+    flat = lam[:, 0] <= planarity * np.maximum(lam[:, 1], 1e-18)
+    out[flat] = vec[flat, :, 0]
+    return out
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:
@@ -76,7 +101,7 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int = 60,
         tol: float = 1e-4, max_points: int = 20000, seed: int = 0,
         distance: MeshDistance | None = None, trim: float | None = 3.0, damping: float = DAMPING,
-        centred: bool = True) -> Registration:
+        centred: bool = True, normal_deg: float | None = NORMAL_DEG) -> Registration:
     """Register ``points`` (N, 3, part frame at the nominal pose) to the mesh (see module doc);
     ``trim``: pairs beyond that many times the median residual are left out (None: none, every
     pair within ``max_dist`` counts: a coarse pass, where most points may already lie on their
@@ -101,6 +126,8 @@ def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int =
         centroid, radius = np.zeros(3), 1.0
         lever = float(np.linalg.norm(pts, axis=1).max()) if len(pts) else 0.0   # ω about the origin
     floor = TRIM_FLOOR_MM if centred else 1e-4
+    pn = point_normals(pts) if normal_deg is not None and centred else None
+    cos_min = np.cos(np.radians(normal_deg)) if normal_deg is not None else 0.0
     T = np.eye(4)
     rms, inl, converged, it = np.inf, 0.0, False, 0
     for it in range(1, iterations + 1):
@@ -114,6 +141,13 @@ def icp(part: Part, points: np.ndarray, max_dist: float = 2.0, iterations: int =
         n = part.normals[tri[ok]]
         r = np.einsum("ij,ij->i", q - p[ok], n)
         keep = np.abs(r) <= (max(trim * np.median(np.abs(r)), floor) if trim is not None else np.inf)
+        if pn is not None:
+            m = pn[ok]
+            known = np.isfinite(m[:, 0])
+            agree = np.abs(np.einsum("ij,ij->i", np.where(known[:, None], m, 0.0) @ T[:3, :3].T, n)) >= cos_min
+            keep &= agree | ~known
+        if keep.sum() < 6:
+            break
         centre = T[:3, :3] @ centroid + T[:3, 3] if centred else np.zeros(3)  # where T has moved the centroid
         # unknowns in mm: ω·radius (the motion at the cloud's rim) and t
         A = np.concatenate([np.cross(p[ok][keep] - centre, n[keep]) / radius, n[keep]], axis=1)
@@ -160,7 +194,9 @@ def icp_coarse_to_fine(part: Part, points: np.ndarray, max_points: int = 20000, 
     the surface, a coarse pass as well (pairs within :data:`COARSE_MM`, none trimmed by the
     median: most points may lie on their planes already, sliding, while the few that show a
     pose error of millimetres, on the faces across it, lie far beyond the median residual), then
-    the fine pass from there; the one that puts more points on the surface is kept (by at least
+    the fine pass from there (the coarse pass pairs every point, its normal agreeing or not: the
+    few points that show an error of millimetres pair with faces beside theirs, which the normal
+    test would drop); the one that puts more points on the surface is kept (by at least
     one point in a hundred: off-part points, a table, clamps, keep the fine one's share low
     either way), if it moves the points by no more than the coarse reach (rms). ``centred``: see
     :func:`icp`."""
@@ -173,7 +209,7 @@ def icp_coarse_to_fine(part: Part, points: np.ndarray, max_points: int = 20000, 
     if score >= COARSE_BELOW or len(pts) < 6:
         return fine
     coarse = icp(part, pts, max_dist=COARSE_MM, iterations=COARSE_ITERATIONS, max_points=COARSE_POINTS, seed=seed,
-                 distance=md, trim=None, damping=COARSE_DAMPING, centred=centred)
+                 distance=md, trim=None, damping=COARSE_DAMPING, centred=centred, normal_deg=None)
     again = icp(part, transform(pts, coarse.T), max_points=max_points, seed=seed, distance=md, centred=centred)
     T = again.T @ coarse.T
     # more than the coarse reach away is not a pose error of millimetres but another fit (a
