@@ -11,7 +11,10 @@ over the small rotation ω about the cloud's centroid c and the translation t, q
 point of the mesh to p_i and n_i that triangle's normal. Pairs further than ``max_dist`` are
 ignored, and of the rest those beyond 3 × the median distance (but never those within
 :data:`TRIM_FLOOR_MM`), so that off-surface points (inter-reflection, fixtures) do not pull the
-fit. The unknowns are all in millimetres (ω is
+fit; and those where the cloud's own normal at p_i (:func:`point_normals`, the flattest axis of its
+12 nearest neighbours) differs from n_i by more than :data:`NORMAL_DEG`, so that the table or a
+clamp beside a wall's foot, within reach of the wall's plane on one side only, does not slide the
+fit along the wall's normal. The unknowns are all in millimetres (ω is
 solved as ω·r, the motion it gives at the cloud's radius r), and the normal equations are damped
 (Levenberg–Marquardt, λ = 10⁻³ · trace(AᵀA)/6), so that directions the surface leaves
 unconstrained (a plane seen alone lets the points slide) do not drift with the noise. The result is
