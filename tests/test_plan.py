@@ -772,7 +772,7 @@ def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monk
     from vpp.coverage.predict import load_predictor
 
     roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
-                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.02}]}, box)
     pred = load_predictor()
     monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
     opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
