@@ -220,6 +220,17 @@ def test_out_where_no_folder_can_be_made_is_refused_in_one_line():
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "/proc" in r.stderr, r.stderr
 
 
+def test_a_library_write_names_its_folder_not_a_flag(tmp_path):
+    """Plan.write from CAM software has no --out: its message names the output folder."""
+    from vpp.errors import VppError
+    from vpp.planning.report import write_plan
+
+    (tmp_path / "afile").write_text("mine")
+    with pytest.raises(VppError, match=r"^output folder .*afile: a file of that name exists"):
+        write_plan(tmp_path / "afile", None, None, None, None)   # refused before the plan is read
+    assert (tmp_path / "afile").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 def test_staged_output_replaces_an_earlier_runs_setups_and_keeps_the_rest(tmp_path):
     from vpp.outdir import staged_output
 

@@ -20,19 +20,20 @@ from typing import Iterator
 from vpp.errors import VppError
 
 
-def check_out(out: str | Path, folder: bool = True) -> None:
+def check_out(out: str | Path, folder: bool = True, label: str = "--out") -> None:
     """Raise :class:`VppError` when ``out`` cannot be written as a folder (``folder``) or a file:
     a file is where the folder should be, a folder where the file should be, or one of its parents
-    is a file."""
+    is a file. ``label`` names ``out`` in the message: the command's flag, or what a library
+    call's argument is ("output folder")."""
     out = Path(out)
     if folder and out.exists() and not out.is_dir():
-        raise VppError(f"--out {out}: a file of that name exists; the output is a folder")
+        raise VppError(f"{label} {out}: a file of that name exists; the output is a folder")
     if not folder and out.is_dir():
-        raise VppError(f"--out {out}: is a folder; the output is a file: give its name")
+        raise VppError(f"{label} {out}: is a folder; the output is a file: give its name")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise VppError(f"--out {out}: {parent} is a file, not a folder")
+                raise VppError(f"{label} {out}: {parent} is a file, not a folder")
             break
     else:
         parent = Path(".")
@@ -41,16 +42,16 @@ def check_out(out: str | Path, folder: bool = True) -> None:
     try:
         shutil.rmtree(tempfile.mkdtemp(prefix=".vpp-write-check-", dir=where))
     except OSError as exc:
-        raise VppError(f"--out {out}: cannot write in {where} ({exc.strerror or type(exc).__name__})") from None
+        raise VppError(f"{label} {out}: cannot write in {where} ({exc.strerror or type(exc).__name__})") from None
 
 
 @contextmanager
-def staged_output(out: str | Path, replaces: tuple[str, ...] = ()) -> Iterator[Path]:
+def staged_output(out: str | Path, replaces: tuple[str, ...] = (), label: str = "--out") -> Iterator[Path]:
     """Yield a staging folder; on success move its content into ``out``. ``replaces``: name
     patterns (``"setup-*"``) of what this output consists of: entries of ``out`` that match one
     and that the new output does not have are removed (an earlier run's, which would otherwise
-    sit beside the new output as if they were part of it)."""
-    check_out(out)
+    sit beside the new output as if they were part of it). ``label``: as :func:`check_out`'s."""
+    check_out(out, label=label)
     out = Path(out)
     parent = out.parent if str(out.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)

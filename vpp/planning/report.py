@@ -114,7 +114,8 @@ def write_plan(out: str | Path, part: Part, scanner: Scanner, plan, roi_mask: np
     folder), an earlier run's ``setup-K/`` that this plan lacks removed."""
     from vpp.outdir import staged_output
 
-    with staged_output(out, replaces=("setup-*",)) as stage:
+    # named as the argument it is: vpp plan checked its --out before planning
+    with staged_output(out, replaces=("setup-*",), label="output folder") as stage:
         plan.save(stage / "plan.json")
         write_report(stage, part, scanner, plan, roi_mask)
         for k, sub in enumerate(plan.setup_plans, 1):   # each setup's own plan, for the robot cell
