@@ -261,10 +261,10 @@ def _scanner_mount(values: list[str] | None):
             T = np.array(nums).reshape(4, 4)
     if not np.all(np.isfinite(T)):
         raise VppErrorArg(f"{src}: the scanner mount has NaN or infinite entries")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
-        raise VppErrorArg(f"{src}: the scanner mount is not a rigid transform (its rotation must be orthonormal "
-                          "with determinant +1, its last row 0 0 0 1)")
+    from vpp.planning.reach import RIGID, is_rigid
+
+    if not is_rigid(T):
+        raise VppErrorArg(f"{src}: the scanner mount is not a rigid transform ({RIGID})")
     return T
 
 

@@ -95,6 +95,17 @@ ROTATION_TOL_DEG = 0.01
 TABLE_CLEARANCE_MM = 10.0
 
 
+#: What :func:`is_rigid` asks of a transform, for messages.
+RIGID = "its rotation must be orthonormal with determinant +1, its last row 0 0 0 1"
+
+
+def is_rigid(T: np.ndarray) -> bool:
+    """A finite 4x4 ``T`` is a rigid transform (:data:`RIGID`, to 1e-6)."""
+    R = T[:3, :3]
+    return bool(np.abs(R.T @ R - np.eye(3)).max() <= 1e-6 and np.linalg.det(R) > 0
+                and np.abs(T[3] - [0, 0, 0, 1]).max() <= 1e-12)
+
+
 def joint_origins(q: np.ndarray) -> np.ndarray:
     """(6, 3) base-frame origins of DH frames 1–6 (shoulder, elbow, wrist 1–3, flange), mm."""
     return joint_frames(q)[:, :3, 3]
@@ -621,11 +632,8 @@ class Robot:
                 raise ValueError(f"Robot: {name} must be a 4x4 transform, got shape {T.shape}")
             if not np.all(np.isfinite(T)):
                 raise ValueError(f"Robot: {name} has NaN or infinite entries")
-            R = T[:3, :3]
-            if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0
-                    or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12):
-                raise ValueError(f"Robot: {name} is not a rigid transform (its rotation must be orthonormal "
-                                 f"with determinant +1, its last row 0 0 0 1)")
+            if not is_rigid(T):
+                raise ValueError(f"Robot: {name} is not a rigid transform ({RIGID})")
         self.T_scanner_flange = _inv(self.T_flange_scanner)
         self.limits = np.array(UR5E_LIMITS if limits is None else limits, float)
         self.q_reference = np.array(Q_HOME if q_reference is None else q_reference, float)
