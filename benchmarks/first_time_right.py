@@ -16,10 +16,16 @@ the part's materials, tool marks, fixtures, the room and the optics are drawn on
 scans of an execution, the robot's pose error and the LED's drift per scan): every pose is scanned by
 the twin, the recordings are registered and labelled (ICP, ε_d = 0.3 mm), the coverage of each
 face is the union over the poses. First time right = every spec's faces reach their required
-coverage on that first execution. When an execution falls short, the candidate poses are tried in
-order of a second simulated plan (seed 1), each scanned by the same twin, until the requirements
-are met or 5 extra poses (or all of that plan's poses) were spent: "extra poses" is that count,
-"finished" the share of executions met in the end. Writes
+coverage on that first execution. When an execution falls short, the robot poses of a finishing
+plan are tried in its order, each scanned by the same twin at all its exposures, until the
+requirements are met or 5 extra robot poses (or all of that plan's poses) were spent: "extra
+poses" is that count, "finished" the share of executions met in the end. The finishing plan is
+a simulated plan of seed 1: for a plan of several exposures a robot pose, a plan of the faces the
+execution missed, from candidates around them, offered the plan's exposures, as many a pose, each
+face covered twice, and when its poses are spent, a plan of what is still missing (seed 2, …) (since
+session 26: one scan a pose at the default exposures left the short executions of seven-exposure
+plans unfinished); else, as before, a plan of the whole ROI, one scan a pose at the default
+exposures. Writes
 benchmarks/results/first_time_right.json.
 """
 
@@ -38,7 +44,7 @@ from vpp.coverage.register import MeshDistance
 from vpp.parallel import pool_map
 from vpp.planning.plan import Plan, face_requirements, plan, robot_visits
 from vpp.planning.reach import Robot
-from vpp.planning.roi import load_roi
+from vpp.planning.roi import load_roi, parse_roi
 from vpp.simulation.config import ScanConfig
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
@@ -78,6 +84,33 @@ def _draw(shared: dict, task) -> np.ndarray:
     """One execution (a worker's job under ``--workers``)."""
     poses, draw = task
     return execute(shared["part"], shared["scanner"], poses, draw, shared["scale"], distance=shared["distance"])
+
+
+def finishing_key(poses, missing) -> tuple:
+    """What the finishing plan of a short execution depends on: the executed plan's exposures, the
+    most of them one robot pose takes, and (where that is several) the faces the execution missed."""
+    visits = robot_visits([T for T, _ in poses])
+    per_pose = max(len(v) for v in visits)
+    return (tuple(sorted({float(e) for _, e in poses})), per_pose,
+            tuple(sorted(missing)) if per_pose > 1 else ())
+
+
+def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, missing, seed: int = 1,
+                     workers: int = 1) -> list[list]:
+    """The robot poses that finish a short execution, in order, each a list of (T_part_scanner,
+    exposure_us): a simulated plan of another ``seed``; with ``per_pose`` > 1 of the ``missing`` faces
+    alone (each at its requirement ``req``, twice), from candidates around them, offered
+    ``exposures``, ``per_pose`` of them a pose; else of ``roi``, one scan a pose at the default
+    exposures."""
+    if per_pose > 1:
+        roi = parse_roi({"specs": [{"name": f"face {f}", "type": "surface", "faces": [int(f)],
+                                    "required_coverage": float(req[f])} for f in missing]}, part)
+        kw = dict(redundancy=2, exposures_per_pose=per_pose, candidate_options={"exposures_us": exposures})
+    else:
+        kw = {}
+    fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, **kw)
+    scans = [(q.T_part_scanner, q.exposure_us) for q in fix.poses]
+    return [[scans[i] for i in v] for v in robot_visits([T for T, _ in scans])]
 
 
 def met(part, covered, req) -> dict[int, bool]:
@@ -142,7 +175,7 @@ def main() -> None:
         req = face_requirements(roi)
         robot = Robot()
         distance = MeshDistance(part.vertices, part.triangles)  # shared by every labelling of the part
-        fix = None  # the poses tried to finish a failed execution: a simulated plan of another seed
+        fixes = {}  # the robot poses tried to finish a failed execution, by the plan's exposures
         for variant in args.models:
             if variant.endswith(".json"):  # a plan.json made before (by `vpp plan`) for this part
                 p = Plan.load(variant)
@@ -178,18 +211,24 @@ def main() -> None:
                     achieved[f].append(float(part.areas[m & covered].sum() / part.areas[m].sum()))
                 ftr.append(all(ok.values()))
                 extra, done = 0, ftr[-1]
-                if not ftr[-1]:
-                    # finish the job: add the simulated plan's predicted-best poses for what is missing
-                    missing = [f for f, v in ok.items() if not v]
-                    if fix is None:
-                        fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=1)
-                    for q in fix.poses[:MAX_EXTRA]:
+                attempt = 0
+                while not done and extra < MAX_EXTRA:
+                    # finish the job: the poses a simulated plan of what is missing predicts best;
+                    # when one is spent (several exposures a pose), plan what is still missing again
+                    missing = [f for f, v in met(part, covered, req).items() if not v]
+                    key = finishing_key(poses, missing) + (1 + attempt,)
+                    if key not in fixes:
+                        fixes[key] = finishing_visits(part, roi, req, scanner, robot, *key, workers=args.workers)
+                    for visit in fixes[key][:MAX_EXTRA - extra]:
                         extra += 1
-                        covered |= execute(part, scanner, [(q.T_part_scanner, q.exposure_us)], draw, args.scale,
-                                          first=100 + extra, distance=distance)
-                        if all(met(part, covered, {f: req[f] for f in missing}).values()):
+                        covered |= execute(part, scanner, visit, draw, args.scale, first=100 + extra,
+                                          distance=distance)
+                        if all(met(part, covered, req).values()):
                             done = True
                             break
+                    if not fixes[key] or not key[2]:   # the whole ROI's plan (one exposure a pose) is tried once
+                        break
+                    attempt += 1
                 extras.append(extra)
                 finished.append(done)
                 if say:
