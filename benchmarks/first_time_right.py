@@ -96,18 +96,19 @@ def finishing_key(poses, missing) -> tuple:
 
 
 def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, missing, seed: int = 1,
-                     workers: int = 1) -> list[list]:
+                     workers: int = 1, candidate_options: dict | None = None) -> list[list]:
     """The robot poses that finish a short execution, in order, each a list of (T_part_scanner,
     exposure_us): a simulated plan of another ``seed``; with ``per_pose`` > 1 of the ``missing`` faces
     alone (each at its requirement ``req``, twice), from candidates around them, offered
     ``exposures``, ``per_pose`` of them a pose; else of ``roi``, one scan a pose at the default
-    exposures."""
+    exposures. ``candidate_options``: the candidates' other options (the planner's defaults)."""
     if per_pose > 1:
         roi = parse_roi({"specs": [{"name": f"face {f}", "type": "surface", "faces": [int(f)],
                                     "required_coverage": float(req[f])} for f in missing]}, part)
-        kw = dict(redundancy=2, exposures_per_pose=per_pose, candidate_options={"exposures_us": exposures})
+        kw = dict(redundancy=2, exposures_per_pose=per_pose,
+                  candidate_options=dict(candidate_options or {}, exposures_us=exposures))
     else:
-        kw = {}
+        kw = dict(candidate_options=candidate_options)
     fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, **kw)
     scans = [(q.T_part_scanner, q.exposure_us) for q in fix.poses]
     return [[scans[i] for i in v] for v in robot_visits([T for T, _ in scans])]

@@ -901,3 +901,32 @@ def test_a_face_on_the_table_does_not_move_the_cap(box):
     alone, both = cap(top), cap(top | bottom)
     assert len(alone) == len(both) > 0
     assert all(np.allclose(a, b) for a, b in zip(alone, both))
+
+
+def test_the_benchmark_finishes_a_short_execution_with_poses_that_face_what_it_missed(box):
+    """first_time_right.py's finishing plan: for a plan of two exposures a pose, the poses of a
+    simulated plan of the missed face alone, each a robot visit at both exposures, the first facing
+    that face; for one exposure a pose, the whole ROI's plan, a scan a visit."""
+    import importlib.util
+
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("first_time_right", root / "benchmarks" / "first_time_right.py")
+    ftr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ftr)
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.5},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.3}]}, box)
+    req = {1: 0.5, 3: 0.3}
+    opts = {k: v for k, v in OPTS.items() if k != "exposures_us"}
+    T = np.eye(4)
+    assert ftr.finishing_key([(T, 150.0), (T, 400.0)], [3]) == ((150.0, 400.0), 2, (3,))
+    assert ftr.finishing_key([(T, 150.0)], [3]) == ((150.0,), 1, ())
+    visits = ftr.finishing_visits(box, roi, req, Scanner.preset(), None, (150.0, 400.0), 2, (3,), candidate_options=opts)
+    assert visits and all(len(v) <= 2 and all(np.array_equal(v[0][0], w[0]) for w in v) for v in visits)
+    assert any(len(v) == 2 for v in visits)
+    n3 = box.normals[box.face_ids == 3].mean(axis=0)
+    axis = np.asarray(visits[0][0][0])[:3, 2]          # the scanner looks along its +z
+    assert axis @ n3 < -0.5, (axis, n3)
+    whole = ftr.finishing_visits(box, roi, req, Scanner.preset(), None, (150.0,), 1, (), candidate_options=opts)
+    assert whole and all(len(v) == 1 for v in whole)
