@@ -227,7 +227,7 @@ def main() -> None:
                         if all(met(part, covered, req).values()):
                             done = True
                             break
-                    if not fixes[key] or not key[2]:   # the whole ROI's plan (one exposure a pose) is tried once
+                    if not fixes[key] or key[1] == 1:   # one exposure a pose: the whole ROI's plan, tried once
                         break
                     attempt += 1
                 extras.append(extra)

@@ -116,7 +116,6 @@ def main() -> None:
         execution = {name: np.zeros(part.n_triangles, bool) for name in ("truth", *fits)}
         for visit in robot_visits([T for T, _ in poses]):
             k = visit[0]
-            T = poses[k][0]
             t0 = time.perf_counter()
             clouds, C, vis = visit_scans(part, scanner, poses, visit, draw, args)
             truth = np.zeros(part.n_triangles, bool)
@@ -125,8 +124,9 @@ def main() -> None:
             for pts in clouds:
                 if len(pts) == 0:
                     continue
-                truth |= covered_triangles(part, transform(pts, C), mask=vis)
-                true_mm.append(float(np.sqrt(np.mean(np.sum((transform(pts, C) - pts) ** 2, axis=1)))))
+                true_pts = transform(pts, C)
+                truth |= covered_triangles(part, true_pts, mask=vis)
+                true_mm.append(float(np.sqrt(np.mean(np.sum((true_pts - pts) ** 2, axis=1)))))
                 for name, fit in fits.items():
                     R = fit(pts) if len(pts) >= FEW else np.eye(4)
                     union[name] |= covered_triangles(part, transform(pts, R), mask=vis)
