@@ -114,6 +114,21 @@ def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, m
     return [[scans[i] for i in v] for v in robot_visits([T for T, _ in scans])]
 
 
+def part_folder(arg: str) -> tuple[Path, str]:
+    """An example's name (``stair``) or a folder of one's own holding part.step (or part.ply/.obj/.stl)
+    and roi.json: the folder and the name the results go under."""
+    folder = Path(arg) if ("/" in arg or Path(arg).is_dir()) else ROOT / "vpp" / "data" / "examples" / arg
+    return folder, folder.name
+
+
+def part_file(folder: Path) -> Path:
+    """The part file of a folder: part.step first, then a mesh."""
+    for suffix in (".step", ".stp", ".ply", ".obj", ".stl"):
+        if (folder / f"part{suffix}").is_file():
+            return folder / f"part{suffix}"
+    raise SystemExit(f"first_time_right.py: {folder}: no part.step (or part.ply/.obj/.stl) in it")
+
+
 def met(part, covered, req) -> dict[int, bool]:
     out = {}
     for f, r in req.items():
@@ -124,7 +139,8 @@ def met(part, covered, req) -> dict[int, bool]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--parts", nargs="+", default=["pocket", "stair", "cylinder", "car"])
+    ap.add_argument("--parts", nargs="+", default=["pocket", "stair", "cylinder", "car"],
+                    help="example names, or folders of your own with part.step (or a mesh) and roi.json")
     ap.add_argument("--models", nargs="+", default=["fov", "simulated", "learned", "simulated:2", "learned:2"],
                     help="coverage models, MODEL:K for redundancy K")
     ap.add_argument("--draws", type=int, default=20)
@@ -169,9 +185,9 @@ def main() -> None:
     results = {}
     say = (lambda m: print("  " + m, flush=True)) if args.verbose else None
     print(f"{'part':10}{'model':11}{'FTR':>8}{'poses':>7}{'extra':>7}{'plan s':>8}")
-    for name in args.parts:
-        ex = ROOT / "vpp" / "data" / "examples" / name
-        part = load_part(ex / "part.step", edge_length=args.edge_length)
+    for part_arg in args.parts:
+        ex, name = part_folder(part_arg)
+        part = load_part(part_file(ex), edge_length=args.edge_length)
         roi = load_roi(ex / "roi.json", part)
         req = face_requirements(roi)
         robot = Robot()

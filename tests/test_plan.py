@@ -805,6 +805,50 @@ def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monk
     assert [q.candidate for q in got.poses] == [q.candidate for q in ref.poses]
 
 
+def test_setups_plan_bound_counts_the_sizes_the_exhaustive_search_ruled_out(box, monkeypatch):
+    """When the optimum is past the sizes searched exhaustively (here four poses, where sizes up to
+    three are), their failure still bounds the set cover: no plan of three poses meets every
+    setup, so no smaller plan does, and the optimum has four poses at least. A set cover that stops
+    one pose too large with a weak bound then leaves the beam's plan of four, proved the fewest,
+    and one that stops at the optimum itself is proved optimal."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    import vpp.planning.setcover as setcover
+    from vpp.coverage.predict import load_predictor
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
+    kw = dict(coverage="learned", predictor=pred, candidate_options=dict(OPTS, exposures_us=(1000.0, 4000.0)),
+              learned_objective="setups", learned_setups=6)
+    ref = plan(box, roi, Scanner.preset(), **kw)
+    assert ref.solver["status"] == "optimal" and ref.solver["robot_poses"] == 4
+    assert ref.solver["learned_setups"]["met"] == 6
+    real = setcover.solve
+
+    def padded(A, areas, groups, **k):                     # one pose more than the optimum, bound 1
+        r = real(A, areas, groups, **k)
+        extra = next(j for j in range(A.shape[0]) if j not in r.chosen)
+        return replace(r, chosen=list(r.chosen) + [extra], status="greedy", objective=r.objective + 1,
+                       bound=1.0, gap=1 - 1 / (r.objective + 1))
+
+    monkeypatch.setattr(setcover, "solve", padded)
+    got = plan(box, roi, Scanner.preset(), **kw)
+    assert got.solver["status"] == "beam, optimal by exhaustive search", got.solver["status"]
+    # (the bound is the plan's objective: four poses and the exposures' tie-break, worth less than a pose)
+    assert got.solver["gap"] == 0.0 and 4.0 <= got.solver["bound"] < 4.01 and got.solver["robot_poses"] == 4
+    assert got.solver["learned_setups"]["met"] == 6
+
+    def unproved(A, areas, groups, **k):                    # the optimum, its bound too weak
+        return replace(real(A, areas, groups, **k), status="greedy", bound=1.0, gap=0.75)
+
+    monkeypatch.setattr(setcover, "solve", unproved)
+    got = plan(box, roi, Scanner.preset(), **kw)
+    assert got.solver["status"] == "greedy, optimal by exhaustive search" and got.solver["bound"] == 4.0
+
+
 def test_learned_setups_margin_raises_each_setups_requirement(box, monkeypatch):
     """robust_margin under sampled setups: each face must get its requirement plus the margin in
     every sampled setup (here reachable: recomputed from the plan's poses), which takes more

@@ -24,8 +24,10 @@
    every smaller size with its first-time-right estimate (``solver["learned_setups"]["tradeoff"]``);
    sizes up to three are searched exhaustively there, so that a smaller plan meeting every setup
    replaces the set cover's (status ``"exhaustive"``, proved the fewest poses; ``"beam"`` where
-   the beam of a larger size found it, unproved) and, where none exists, the set cover's size is
-   proved the optimum (status ``"… optimal by exhaustive search"``, its bound raised);
+   the beam of a larger size found it, ``"beam, optimal by exhaustive search"`` where every smaller
+   size was searched and failed) and, where none exists, the set cover's size is proved the
+   optimum (status ``"… optimal by exhaustive search"``) or its bound raised to one pose more than
+   the largest size searched (``"… bound raised by exhaustive search"``);
    under sampled setups every pose takes all its exposures, up to N (no tie-break trims it: each
    exposure is another chance in the setups the plan was not made with);
 5. optional nlopt refinement of each chosen pose (position, orientation, exposure) on the coverage
@@ -384,26 +386,32 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 say("exhaustive search: " + ", ".join(f"every {k}-pose plan meets at most {m}" for k, m in searched)
                     + f" of the {blocks} setups ({t_search:.0f} s, the trade-off's search in all)")
             sel, met, exact = tradeoff[-1]
+            # no plan of k poses searched exhaustively meets every setup, nor, a fortiori, any
+            # smaller one (a pose added never loses a setup): the optimum has at least k + 1 poses
+            k = max((len(t[0]) for t in tradeoff if t[2] and t[1] < blocks), default=0)
             if met == blocks and len(sel) < len(chosen):
                 # a plan with fewer poses than the set cover's incumbent (the ILP stopped at its
-                # time limit or at greedy) meets every setup; the fewest when every size up to
-                # it was searched exhaustively (the smaller ones then meet fewer setups)
-                proved = all(t[2] for t in tradeoff)
+                # time limit or at greedy) meets every setup; the fewest when every smaller size
+                # was searched exhaustively and met fewer setups
+                proved = k + 1 >= len(sel)
                 say(f"a {len(sel)}-pose plan meets every setup, where the set cover stopped at {len(chosen)}"
-                    + (" (every plan of up to that size searched: the fewest poses)" if proved else ""))
+                    + (" (every smaller plan searched: the fewest poses)" if proved else ""))
                 chosen = scan_order(sel, positions[[m[0] for m in members]])
                 obj = float(_objective_weights(cost_opt, len(members))[chosen].sum())
-                bound = obj if proved else min(float(res.bound), obj)
-                res = replace(res, chosen=chosen, status="exhaustive" if proved else "beam", objective=obj,
+                bound = obj if proved else min(max(float(res.bound), float(k + 1)), obj)
+                status = "exhaustive" if proved and exact else "beam, optimal by exhaustive search" if proved else "beam"
+                res = replace(res, chosen=chosen, status=status, objective=obj,
                               bound=bound, gap=max(0.0, (obj - bound) / obj),
                               coverage=group_coverage(A_opt, areas_opt, groups_opt, chosen, redundancy))
                 tradeoff, tradeoff_scans = tradeoff[:-1], tradeoff_scans[:-1]
-            elif exact and len(sel) == len(chosen) - 1 and met < blocks and res.gap > 0:
-                # no plan one pose smaller meets every setup, nor, a fortiori, any smaller one:
-                # the incumbent's size is the optimum, proved by the search
-                bound = max(float(res.bound), float(len(chosen)))
-                res = replace(res, status=f"{res.status}, optimal by exhaustive search", bound=bound,
-                              gap=max(0.0, (res.objective - bound) / res.objective))
+            elif res.gap > 0 and k + 1 > res.bound:
+                # the bound raised to k + 1 poses; when that is the incumbent's size, the
+                # incumbent is proved the optimum
+                bound = min(float(k + 1), float(res.objective))
+                optimal = k == len(chosen) - 1
+                res = replace(res, status=f"{res.status}, " + ("optimal by exhaustive search" if optimal
+                                                              else "bound raised by exhaustive search"),
+                              bound=bound, gap=max(0.0, (res.objective - bound) / res.objective))
         optimum_poses = None
         if max_poses is not None and len(chosen) > max_poses:
             optimum_poses = len({cands[members[j][0]].view for j in chosen})
