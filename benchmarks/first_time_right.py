@@ -25,7 +25,9 @@ execution missed, from candidates around them, offered the plan's exposures, as 
 face covered twice, and when its poses are spent, a plan of what is still missing (seed 2, …) (since
 session 26: one scan a pose at the default exposures left the short executions of seven-exposure
 plans unfinished); else, as before, a plan of the whole ROI, one scan a pose at the default
-exposures. Writes
+exposures. The finishing plans' model is the nominal simulation, or with ``--finish-terms
+terms.json`` the simulation with those terms (for a part where inter-reflection takes a face away,
+finishing plans that do not foresee it finish nothing). Writes
 benchmarks/results/first_time_right.json.
 """
 
@@ -96,7 +98,7 @@ def finishing_key(poses, missing) -> tuple:
 
 
 def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, missing, seed: int = 1,
-                     workers: int = 1, candidate_options: dict | None = None) -> list[list]:
+                     workers: int = 1, candidate_options: dict | None = None, terms=None) -> list[list]:
     """The robot poses that finish a short execution, in order, each a list of (T_part_scanner,
     exposure_us): a simulated plan of another ``seed``; with ``per_pose`` > 1 of the ``missing`` faces
     alone (each at its requirement ``req``, twice), from candidates around them, offered
@@ -109,7 +111,7 @@ def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, m
                   candidate_options=dict(candidate_options or {}, exposures_us=exposures))
     else:
         kw = dict(candidate_options=candidate_options)
-    fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, **kw)
+    fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, terms=terms or (), **kw)
     scans = [(q.T_part_scanner, q.exposure_us) for q in fix.poses]
     return [[scans[i] for i in v] for v in robot_visits([T for T, _ in scans])]
 
@@ -168,8 +170,13 @@ def main() -> None:
                                                   "seconds are then those of a first plan)")
     ap.add_argument("--workers", type=int, default=1, help="processes for the plans' matrices and what-if scans and "
                                                            "for the executions (the same results as one)")
+    ap.add_argument("--finish-terms", default=None,
+                    help="terms.json of the finishing plans' simulated model (default none: the nominal "
+                         "simulation; a part whose faces inter-reflection takes away is finished only by "
+                         "a model that foresees it)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
+    finish_terms = load_terms(args.finish_terms) if args.finish_terms else None
     if args.quick:
         args.parts, args.draws = ["pocket"], 4
     scanner = Scanner.preset()
@@ -235,7 +242,8 @@ def main() -> None:
                     missing = [f for f, v in met(part, covered, req).items() if not v]
                     key = finishing_key(poses, missing) + (1 + attempt,)
                     if key not in fixes:
-                        fixes[key] = finishing_visits(part, roi, req, scanner, robot, *key, workers=args.workers)
+                        fixes[key] = finishing_visits(part, roi, req, scanner, robot, *key, workers=args.workers,
+                                                      terms=finish_terms)
                     for visit in fixes[key][:MAX_EXTRA - extra]:
                         extra += 1
                         covered |= execute(part, scanner, visit, draw, args.scale, first=100 + extra,
@@ -284,7 +292,8 @@ def main() -> None:
                                                        "edge_length": args.edge_length, "cache": args.cache,
                                                        "learned_objective": args.learned_objective,
                                                        "learned_union": args.learned_union,
-                                                       "learned_setups": args.learned_setups},
+                                                       "learned_setups": args.learned_setups,
+                                                       "finish_terms": args.finish_terms},
                                           "results": results}, indent=2) + "\n")
 
 
