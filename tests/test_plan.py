@@ -759,6 +759,21 @@ def test_learned_setups_plan_with_exposures_correlated(box, monkeypatch):
     assert indep["faces"] != again["faces"]          # the correlation changes the draws
 
 
+def _setups_box(box, monkeypatch, side: float):
+    """The box's top at 20 % and its side at ``side``, planned by the shipped model under six
+    sampled setups of a fixed spread (rho 0.8, kappa 0.5) at two exposures: (roi, plan keywords)."""
+    from types import SimpleNamespace
+
+    from vpp.coverage.predict import load_predictor
+
+    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
+                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": side}]}, box)
+    pred = load_predictor()
+    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
+    return roi, dict(coverage="learned", predictor=pred, candidate_options=dict(OPTS, exposures_us=(1000.0, 4000.0)),
+                     learned_objective="setups", learned_setups=6)
+
+
 def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monkeypatch):
     """Under sampled setups every plan of up to three poses is searched (setcover.most_blocks):
     when the set cover stops with a plan one pose too large (as HiGHS does at its time limit, or
@@ -766,18 +781,10 @@ def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monk
     taken instead; when the set cover's plan is the optimum but unproved, the search proves it
     (no plan one pose smaller meets every setup) and the gap in poses closes."""
     from dataclasses import replace
-    from types import SimpleNamespace
 
     import vpp.planning.setcover as setcover
-    from vpp.coverage.predict import load_predictor
 
-    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
-                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.02}]}, box)
-    pred = load_predictor()
-    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
-    opts = dict(OPTS, exposures_us=(1000.0, 4000.0))
-    kw = dict(coverage="learned", predictor=pred, candidate_options=opts, learned_objective="setups",
-              learned_setups=6)
+    roi, kw = _setups_box(box, monkeypatch, 0.02)
     ref = plan(box, roi, Scanner.preset(), **kw)
     n = len(ref.poses)
     assert ref.solver["status"] == "optimal" and 2 <= n <= 3 and ref.solver["learned_setups"]["met"] == 6
@@ -812,17 +819,10 @@ def test_setups_plan_bound_counts_the_sizes_the_exhaustive_search_ruled_out(box,
     one pose too large with a weak bound then leaves the beam's plan of four, proved the fewest,
     and one that stops at the optimum itself is proved optimal."""
     from dataclasses import replace
-    from types import SimpleNamespace
 
     import vpp.planning.setcover as setcover
-    from vpp.coverage.predict import load_predictor
 
-    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
-                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
-    pred = load_predictor()
-    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
-    kw = dict(coverage="learned", predictor=pred, candidate_options=dict(OPTS, exposures_us=(1000.0, 4000.0)),
-              learned_objective="setups", learned_setups=6)
+    roi, kw = _setups_box(box, monkeypatch, 0.05)
     ref = plan(box, roi, Scanner.preset(), **kw)
     assert ref.solver["status"] == "optimal" and ref.solver["robot_poses"] == 4
     assert ref.solver["learned_setups"]["met"] == 6
@@ -853,18 +853,11 @@ def test_learned_setups_margin_raises_each_setups_requirement(box, monkeypatch):
     """robust_margin under sampled setups: each face must get its requirement plus the margin in
     every sampled setup (here reachable: recomputed from the plan's poses), which takes more
     scans than the plain plan; the setups met are still counted at the requirement itself."""
-    from types import SimpleNamespace
-
-    from vpp.coverage.predict import load_predictor
     from vpp.planning.expected import sampled_mask, setup_covered
     from vpp.simulation.config import ScanConfig
 
-    roi = parse_roi({"specs": [{"name": "top", "type": "flatness", "faces": [1], "required_coverage": 0.2},
-                               {"name": "side", "type": "flatness", "faces": [3], "required_coverage": 0.05}]}, box)
-    pred = load_predictor()
-    monkeypatch.setattr(pred, "checkpoint", SimpleNamespace(meta={"setup_spread": {"rho": 0.8, "kappa": 0.5}}))
-    kw = dict(coverage="learned", predictor=pred, candidate_options=dict(OPTS, exposures_us=(1000.0, 4000.0)),
-              learned_objective="setups", learned_setups=6)
+    roi, kw = _setups_box(box, monkeypatch, 0.05)
+    pred = kw["predictor"]
     plain = plan(box, roi, Scanner.preset(), **kw)
     wide = plan(box, roi, Scanner.preset(), robust_margin=0.1, **kw)
     assert wide.solver["learned_setups"]["margin"] == 0.1 and len(wide.poses) > len(plain.poses)
