@@ -774,6 +774,19 @@ def _setups_box(box, monkeypatch, side: float):
                      learned_objective="setups", learned_setups=6)
 
 
+def _padded(real, status: str):
+    """A set cover that answers one candidate more than ``real`` does, with ``status`` and bound 1
+    (as HiGHS stopping at its time limit, or at greedy, with a weak bound)."""
+    from dataclasses import replace
+
+    def solve(A, areas, groups, **k):
+        r = real(A, areas, groups, **k)
+        extra = next(j for j in range(A.shape[0]) if j not in r.chosen)
+        return replace(r, chosen=list(r.chosen) + [extra], status=status, objective=r.objective + 1,
+                       bound=1.0, gap=1 - 1 / (r.objective + 1))
+    return solve
+
+
 def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monkeypatch):
     """Under sampled setups every plan of up to three poses is searched (setcover.most_blocks):
     when the set cover stops with a plan one pose too large (as HiGHS does at its time limit, or
@@ -790,13 +803,7 @@ def test_setups_plan_exhaustive_search_recovers_and_proves_the_optimum(box, monk
     assert ref.solver["status"] == "optimal" and 2 <= n <= 3 and ref.solver["learned_setups"]["met"] == 6
     real = setcover.solve
 
-    def padded(A, areas, groups, **k):                     # one pose more than the optimum, unproved
-        r = real(A, areas, groups, **k)
-        extra = next(j for j in range(A.shape[0]) if j not in r.chosen)
-        return replace(r, chosen=list(r.chosen) + [extra], status="time_limit", objective=r.objective + 1,
-                       bound=1.0, gap=1 - 1 / (r.objective + 1))
-
-    monkeypatch.setattr(setcover, "solve", padded)
+    monkeypatch.setattr(setcover, "solve", _padded(real, "time_limit"))   # one pose more than the optimum
     got = plan(box, roi, Scanner.preset(), **kw)
     assert got.solver["status"] == "exhaustive" and got.solver["gap"] == 0.0
     assert len(got.poses) == n and got.solver["learned_setups"]["met"] == 6
@@ -828,13 +835,7 @@ def test_setups_plan_bound_counts_the_sizes_the_exhaustive_search_ruled_out(box,
     assert ref.solver["learned_setups"]["met"] == 6
     real = setcover.solve
 
-    def padded(A, areas, groups, **k):                     # one pose more than the optimum, bound 1
-        r = real(A, areas, groups, **k)
-        extra = next(j for j in range(A.shape[0]) if j not in r.chosen)
-        return replace(r, chosen=list(r.chosen) + [extra], status="greedy", objective=r.objective + 1,
-                       bound=1.0, gap=1 - 1 / (r.objective + 1))
-
-    monkeypatch.setattr(setcover, "solve", padded)
+    monkeypatch.setattr(setcover, "solve", _padded(real, "greedy"))       # one pose more than the optimum
     got = plan(box, roi, Scanner.preset(), **kw)
     assert got.solver["status"] == "beam, optimal by exhaustive search", got.solver["status"]
     # (the bound is the plan's objective: four poses and the exposures' tie-break, worth less than a pose)
