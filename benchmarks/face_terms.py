@@ -22,15 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from vpp.coverage.label import label_recording
+from first_time_right import execute  # benchmarks/ is the script's own folder on sys.path
 from vpp.coverage.register import MeshDistance
 from vpp.parallel import pool_map
-from vpp.planning.plan import Plan, robot_visits
-from vpp.simulation.config import ScanConfig
+from vpp.planning.plan import Plan
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
 from vpp.simulation.terms import make_term
-from vpp.simulation.twin import RealityTwin, draw_nuisance
+from vpp.simulation.twin import draw_nuisance
 from vpp.simulation.virtual import VirtualScanner
 
 TERMS = ("interreflection", "micro_geometry", "material_mismatch", "defocus", "subsurface", "ambient_light",
@@ -43,24 +42,17 @@ def _init(part, scanner, poses, scale, draw):
 
 
 def _variant(shared, name):
-    """The union of covered triangles over the plan's scans under one variant."""
-    part, sc, poses, draw = shared["part"], shared["scanner"], shared["poses"], shared["draw"]
-    covered = np.zeros(part.n_triangles, bool)
-    terms, _ = draw_nuisance(10_000 * draw)
-    for visit in robot_visits([T for T, _ in poses]):
-        k = visit[0]
-        cfg = ScanConfig(np.asarray(poses[k][0]), float(poses[k][1]))
-        if name == "twin":
-            vs = RealityTwin(sc, seed=10_000 * draw + k, scale=shared["scale"], setup_seed=10_000 * draw)
-        elif name == "nominal":
-            vs = VirtualScanner(sc, seed=k, scale=shared["scale"])
-        else:
-            vs = VirtualScanner(sc, terms=[make_term(next(t for t in terms if t["type"] == name))], seed=k,
-                                scale=shared["scale"])
-        for scan in vs.scan_exposures(part, cfg, [float(poses[i][1]) for i in visit]):
-            _, cov, _ = label_recording(part, sc, scan.recording(), strict=False, distance=shared["distance"])
-            covered |= cov
-    return covered
+    """The union of covered triangles over the plan's scans under one variant: the benchmark's
+    execution of draw ``draw``, by its twin or by another scanner."""
+    part, sc, draw, scale = shared["part"], shared["scanner"], shared["draw"], shared["scale"]
+    if name == "twin":
+        make = None
+    else:
+        spec = [] if name == "nominal" else [next(t for t in draw_nuisance(10_000 * draw)[0] if t["type"] == name)]
+
+        def make(k):
+            return VirtualScanner(sc, terms=[make_term(e) for e in spec], seed=k, scale=scale)
+    return execute(part, sc, shared["poses"], draw, scale, distance=shared["distance"], make_scanner=make)
 
 
 def main() -> None:

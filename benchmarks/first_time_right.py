@@ -60,17 +60,21 @@ VARIANT = re.compile(r"(?P<model>fov|simulated|learned)(?::(?P<k>\d+))?(?:~(?P<r
 MAX_EXTRA = 5
 
 
-def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, distance=None):
+def execute(part, scanner, poses, draw: int, scale: float, first: int = 0, distance=None, make_scanner=None):
     """Union of the twin-acquired triangles over ``poses`` for one execution (nuisance draw): one
     setup (materials, tool marks, fixtures, room, optics) for all its scans, the robot's pose error
     and the LED's drift per robot pose (``RealityTwin(setup_seed=...)``; the exposures of one
     robot pose, consecutive scans with the same ``T``, share its visit); ``first`` numbers the
-    scans. Each recording is registered and labelled on its own, as a real one would be."""
+    scans. Each recording is registered and labelled on its own, as a real one would be.
+    ``make_scanner(k)``: another scanner for the visit whose first scan is ``k`` (default that twin)."""
     covered = np.zeros(part.n_triangles, bool)
     for visit in robot_visits([T for T, _ in poses]):
         k = visit[0]
         T = np.asarray(poses[k][0])
-        twin = RealityTwin(scanner, seed=10_000 * draw + first + k, scale=scale, setup_seed=10_000 * draw)
+        if make_scanner is None:
+            twin = RealityTwin(scanner, seed=10_000 * draw + first + k, scale=scale, setup_seed=10_000 * draw)
+        else:
+            twin = make_scanner(k)
         cfg = ScanConfig(T, float(poses[k][1]))
         for scan in twin.scan_exposures(part, cfg, [float(poses[i][1]) for i in visit]):
             _, cov, _ = label_recording(part, scanner, scan.recording(), strict=False, distance=distance)
@@ -98,7 +102,7 @@ def finishing_key(poses, missing) -> tuple:
 
 
 def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, missing, seed: int = 1,
-                     workers: int = 1, candidate_options: dict | None = None, terms=None) -> list[list]:
+                     workers: int = 1, candidate_options: dict | None = None, terms=()) -> list[list]:
     """The robot poses that finish a short execution, in order, each a list of (T_part_scanner,
     exposure_us): a simulated plan of another ``seed``; with ``per_pose`` > 1 of the ``missing`` faces
     alone (each at its requirement ``req``, twice), from candidates around them, offered
@@ -111,7 +115,7 @@ def finishing_visits(part, roi, req, scanner, robot, exposures, per_pose: int, m
                   candidate_options=dict(candidate_options or {}, exposures_us=exposures))
     else:
         kw = dict(candidate_options=candidate_options)
-    fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, terms=terms or (), **kw)
+    fix = plan(part, roi, scanner, coverage="simulated", robot=robot, seed=seed, workers=workers, terms=terms, **kw)
     scans = [(q.T_part_scanner, q.exposure_us) for q in fix.poses]
     return [[scans[i] for i in v] for v in robot_visits([T for T, _ in scans])]
 
@@ -176,7 +180,7 @@ def main() -> None:
                          "a model that foresees it)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_time_right.json"))
     args = ap.parse_args()
-    finish_terms = load_terms(args.finish_terms) if args.finish_terms else None
+    finish_terms = load_terms(args.finish_terms)
     if args.quick:
         args.parts, args.draws = ["pocket"], 4
     scanner = Scanner.preset()
