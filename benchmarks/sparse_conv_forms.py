@@ -1,18 +1,23 @@
-"""Two forms of the submanifold convolution on a real view, timed in the same run.
+"""Three forms of the sparse convolutions on a real view, timed in the same run.
 
     python benchmarks/sparse_conv_forms.py [--part cylinder] [--edge-length 0.5] [--view 40] [--repeat 3]
+                                           [--threads 1]
 
 The shipped 3DSCP-Net runs on the learned features of one candidate view of the planner (the
 cylinder at ε_l = 0.5 mm, its four exposures as feature sets on shared sites). Its submanifold
 convolutions run in two forms:
 
 - *gather–GEMM–scatter* (:class:`vpp.coverage.sparse.SubmanifoldConv3d`, what vpp uses): per kernel
-  offset, gather the input rows that have a neighbour there, one GEMM, scatter-add into the outputs.
+  offset, gather the input rows that have a neighbour there, one GEMM, scatter-add into the outputs;
+  on the CPU a weight of fewer than 16 output channels is zero-padded to 16 columns for its GEMMs
+  (:data:`vpp.coverage.sparse.CPU_MIN_COLUMNS`; every convolution, strided ones too);
+- the same *unpadded* (``CPU_MIN_COLUMNS = 0``, vpp's form until session 28);
 - *im2col*: a (sites × 27) neighbour table, one gather of every site's 27 neighbours (a zero row
   where there is none) into (sites, 27 · C_in), one GEMM with the (27 · C_in, C_out) weight, in
   chunks of ≤ 4 M gathered values.
 
-Both give the same network output (checked here). Writes ``benchmarks/results/sparse_conv_forms.json``.
+All give the same network output (checked here). ``--threads``: torch's threads (1: what each of
+the planner's two workers has on this 2-core machine). Writes ``benchmarks/results/sparse_conv_forms.json``.
 """
 
 from __future__ import annotations
@@ -73,8 +78,10 @@ def main() -> None:
     ap.add_argument("--edge-length", type=float, default=0.5)
     ap.add_argument("--view", type=int, default=40, help="index of the candidate view")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/sparse_conv_forms.json"))
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     part, scanner, ck, views = planner_views(args.part, args.edge_length)
     members = views[args.view]
     cfg = ScanConfig(members[0].T_part_scanner, members[0].exposure_us)
@@ -99,7 +106,15 @@ def main() -> None:
             best = min(best, time.perf_counter() - t0)
         return out, best
 
+    import vpp.coverage.sparse as sparse
+
     ref, t_gather = timed()
+    width = sparse.CPU_MIN_COLUMNS
+    sparse.CPU_MIN_COLUMNS = 0
+    try:
+        unpadded, t_unpadded = timed()
+    finally:
+        sparse.CPU_MIN_COLUMNS = width
     original = SubmanifoldConv3d.forward
     SubmanifoldConv3d.forward = im2col_forward
     try:
@@ -108,7 +123,9 @@ def main() -> None:
         SubmanifoldConv3d.forward = original
     res = {"part": args.part, "triangles": int(part.n_triangles), "voxels": int(len(v.coords)), "exposures": e,
            "torch_threads": torch.get_num_threads(), "seconds_gather_gemm_scatter": t_gather,
+           "seconds_unpadded": t_unpadded, "unpadded_over_padded": t_unpadded / t_gather,
            "seconds_im2col": t_im2col, "im2col_over_gather": t_im2col / t_gather,
+           "max_output_difference_unpadded": float((unpadded - ref).abs().max()),
            "max_output_difference": float((new - ref).abs().max())}
     print(json.dumps(res, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -694,3 +694,73 @@ def test_compressed_instance_gives_every_plan_the_same_coverage(rng):
     # a triangle in no group drops out
     Ac, ac, (gc,) = compress(A, np.array([1.0, 2.0, 3.0]), [[(np.array([0, 1]), 1.0)]])
     assert Ac.shape[1] == 1 and ac.tolist() == [3.0]
+
+
+def test_destroy_and_repair_finds_the_optimum_the_greedy_misses():
+    """Random instances (14 candidates, 60 triangles, two faces) on which the greedy and its
+    2-for-1 search stop one pose above the optimum (brute force): re-choosing 2–3 poses at a time
+    reaches the optimum, seeded (the same plan twice), and every plan it returns is feasible.
+    (Of seeds 0–700 at redundancy 2 one such instance, 166, turned up; there it stays at the
+    greedy's 12 against 11.)"""
+    from vpp.planning.setcover import _check, _covered_by, _destroy_repair, _feasible, _greedy, _reduce, _two_for_one
+
+    for seed, redundancy in [(15, 1), (51, 1), (115, 1), (236, 1)]:
+        rng = np.random.default_rng(seed)
+        A = rng.random((14, 60)) < 0.22
+        areas = rng.uniform(0.5, 2.0, 60)
+        groups = [(np.arange(0, 30), 1.0), (np.arange(30, 60), 0.9)]
+        model = _reduce(*_check(A, areas, groups)[:3], redundancy=redundancy)
+        start = _two_for_one(model, _greedy(model, None))
+        opt = brute_force(A, areas, groups, redundancy=redundancy)
+        assert len(start) == len(opt) + 1, seed                  # the instances where the greedy misses
+        found, rounds = _destroy_repair(model, start, None, None, budget_s=60.0, seed=0)
+        assert _feasible(model, _covered_by(model, found)), seed
+        assert len(found) == len(opt) and rounds >= 1, seed
+        assert _destroy_repair(model, start, None, None, budget_s=60.0, seed=0)[0] == found, seed
+        # a lower bound met stops it at once
+        assert _destroy_repair(model, start, None, None, budget_s=60.0, lower=len(start))[1] == 0
+
+
+def test_the_core_asks_each_triangle_the_whole_problems_redundancy(monkeypatch):
+    """Under redundancy 2 a triangle needs min(2, its candidates) poses. Four triangles, each
+    seen by three candidates: the core {0, 2} sees two of them once, and its own count asked
+    those for one pose; with the whole problem's need it cannot meet the face (and says so), where
+    before it returned a plan that fails the whole problem. On random instances the core's plans
+    are then accepted (status core_optimal), feasible for the whole problem."""
+    import vpp.planning.setcover as S
+
+    A = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 0, 0], [0, 0, 1, 1]], bool)
+    groups = [(np.arange(4), 1.0)]
+    whole = np.minimum(2, A.sum(axis=0))
+    alone = solve(A[[0, 2]], np.ones(4), groups, redundancy=2)
+    assert alone.feasible and group_coverage(A, np.ones(4), groups, [0, 1], redundancy=2)[0] == 1.0
+    assert group_coverage(A, np.ones(4), groups, [0, 2], redundancy=2)[0] == 0.5   # fails the whole problem
+    core = solve(A[[0, 2]], np.ones(4), groups, redundancy=2, need=whole)
+    assert core.unmet == [0]
+    r = solve(A, np.ones(4), groups, redundancy=2)
+    assert sorted(r.chosen) == [0, 1] and r.status == "optimal"
+
+    monkeypatch.setattr(S, "CORE_FIRST_ELEMENTS", 0)
+    monkeypatch.setattr(S, "CORE_MIN_ELEMENTS", 0)      # the core's plan is the answer
+    monkeypatch.setattr(S, "WHOLE_MAX_CANDIDATES", 0)
+    monkeypatch.setattr(S, "CORE_PER_STEP", 2)
+    monkeypatch.setattr(S, "DESTROY_MIN_ELEMENTS", 10 ** 9)
+    core_solve, refused = S._solve_core, []
+
+    def counted(*args, **kwargs):
+        chosen, status = core_solve(*args, **kwargs)
+        refused.append(chosen is None)               # the core's plan failed the whole problem
+        return chosen, status
+
+    monkeypatch.setattr(S, "_solve_core", counted)
+    rng = np.random.default_rng(7)
+    accepted = 0
+    for trial in range(60):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(6, 12)))
+        r = solve(A, areas, groups, time_limit=10, redundancy=2)
+        cov = group_coverage(A, areas, groups, r.chosen, redundancy=2)
+        assert r.feasible and all(cov[g] >= q - 1e-9 for g, (_, q) in enumerate(groups) if g not in r.unmet), trial
+        assert len(r.chosen) <= r.greedy_size, trial
+        accepted += r.status == "core_optimal"
+    # with the core's own counts, 6 of these 60 cores gave a plan the whole problem refuses
+    assert len(refused) >= 30 and not any(refused) and accepted >= 30

@@ -127,3 +127,32 @@ def test_bad_shapes_say_what_was_expected():
         SparseTensor(torch.zeros((3, 3), dtype=torch.long), torch.zeros((3, 1)))
     with pytest.raises(ValueError, match="M = 3"):
         SparseTensor(torch.zeros((3, 4), dtype=torch.long), torch.zeros((2, 1)))
+
+
+@pytest.mark.parametrize("cout", [4, 16])
+def test_padded_products_equal_unpadded_ones(cout, monkeypatch):
+    """The CPU's zero-padded GEMMs (CPU_MIN_COLUMNS) give the unpadded values and grads, for the
+    three convolutions, on E feature sets per site as the planner runs them."""
+    import vpp.coverage.sparse as sparse
+
+    torch.manual_seed(0)
+    fine = _random_sparse(7, 3)
+    fine = fine.replace(torch.randn(len(fine.coords), 3, 3, dtype=torch.float64).requires_grad_())
+    modules = [SubmanifoldConv3d(3, cout).double(), SparseConv3dDown(3, cout).double(),
+               SparseConvTranspose3dUp(cout, cout).double()]
+
+    def run():
+        a = modules[0](fine)
+        b = modules[1](fine)
+        c = modules[2](b, fine)
+        outs = [a.feats, b.feats, c.feats]
+        assert all(o.is_contiguous() and o.shape[-1] == cout for o in outs)
+        loss = sum((o * torch.linspace(-1, 1, o.numel(), dtype=o.dtype).reshape(o.shape)).sum() for o in outs)
+        grads = torch.autograd.grad(loss, [fine.feats] + [m.weight for m in modules])
+        return [o.detach() for o in outs], grads
+
+    padded = run()
+    monkeypatch.setattr(sparse, "CPU_MIN_COLUMNS", 0)
+    plain = run()
+    for p, q in zip(padded[0] + list(padded[1]), plain[0] + list(plain[1])):
+        assert_close(p, q, atol=1e-10, what="padded against unpadded")

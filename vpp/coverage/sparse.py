@@ -211,6 +211,27 @@ def down_map(x: SparseTensor) -> tuple:
 
 
 # --------------------------------------------------------------------------------------- modules
+#: On the CPU a product with fewer output channels than this is computed with the weight's columns
+#: zero-padded to this width, and the result sliced back: the CPU GEMM kernels are 3× slower on
+#: 8 output columns than on 16 (this 2-core EPYC, one thread: (80 000, 8) @ (8, 8) 1.54 ms,
+#: padded to 16 0.51 ms; ``benchmarks/sparse_conv_forms.py``). The extra columns are exact zeros,
+#: so the values are those of the unpadded product up to the kernels' summation order.
+CPU_MIN_COLUMNS = 16
+
+
+def _padded(weight: torch.Tensor, device: torch.device) -> tuple[torch.Tensor, int]:
+    """(weight with its last axis zero-padded to :data:`CPU_MIN_COLUMNS` on the CPU, cout)."""
+    cout = weight.shape[-1]
+    if device.type == "cpu" and cout < CPU_MIN_COLUMNS:
+        weight = nn.functional.pad(weight, (0, CPU_MIN_COLUMNS - cout))
+    return weight, cout
+
+
+def _narrowed(out: torch.Tensor, cout: int) -> torch.Tensor:
+    """``out`` without the padding columns of :func:`_padded`."""
+    return out if out.shape[-1] == cout else out[..., :cout].contiguous()
+
+
 def _init(weight: torch.Tensor, fan_in: int):
     """Kaiming-uniform as ``nn.Conv3d`` does (a = √5), fan-in = cin · kernel volume."""
     bound = 1.0 / math.sqrt(fan_in)
@@ -234,15 +255,17 @@ class SubmanifoldConv3d(nn.Module):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         f = x.feats
+        weight, cout = _padded(self.weight, f.device)
         if self.k == 1:
-            out = f @ self.weight[0]
+            out = f @ weight[0]
         else:
             pairs = submanifold_map(x, self.k)
-            out = f @ self.weight[len(pairs) // 2]
-            for w, p in zip(self.weight, pairs):
+            out = f @ weight[len(pairs) // 2]
+            for w, p in zip(weight, pairs):
                 if p is None or len(p[0]) == 0:
                     continue
                 out.index_add_(0, p[1], f.index_select(0, p[0]) @ w)
+        out = _narrowed(out, cout)
         if self.bias is not None:
             out = out + self.bias
         return x.replace(out)
@@ -270,10 +293,12 @@ class SparseConv3dDown(nn.Module):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         coarse, rows = down_map(x)
-        out = x.feats.new_zeros((len(coarse),) + x.feats.shape[1:-1] + (self.cout,))
-        for w, (fine, cr) in zip(self.weight, rows):
+        weight, cout = _padded(self.weight, x.feats.device)
+        out = x.feats.new_zeros((len(coarse),) + x.feats.shape[1:-1] + (weight.shape[-1],))
+        for w, (fine, cr) in zip(weight, rows):
             if len(fine):
                 out.index_add_(0, cr, x.feats.index_select(0, fine) @ w)
+        out = _narrowed(out, cout)
         if self.bias is not None:
             out = out + self.bias
         return SparseTensor(coarse, out, x.stride * 2, x.cache)
@@ -304,10 +329,12 @@ class SparseConvTranspose3dUp(nn.Module):
         coarse, rows = down_map(fine)
         if len(coarse) != len(x.coords) or x.stride != 2 * fine.stride:
             raise ValueError("the coarse tensor is not the stride-2 level of the given fine tensor")
-        out = x.feats.new_zeros((len(fine.coords),) + x.feats.shape[1:-1] + (self.cout,))
-        for w, (fr, cr) in zip(self.weight, rows):
+        weight, cout = _padded(self.weight, x.feats.device)
+        out = x.feats.new_zeros((len(fine.coords),) + x.feats.shape[1:-1] + (weight.shape[-1],))
+        for w, (fr, cr) in zip(weight, rows):
             if len(fr):
                 out.index_add_(0, fr, x.feats.index_select(0, cr) @ w)
+        out = _narrowed(out, cout)
         if self.bias is not None:
             out = out + self.bias
         return fine.replace(out)

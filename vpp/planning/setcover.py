@@ -36,7 +36,9 @@ patches: 100k triangles under 500 random disk-shaped patches leave about 12.7k e
 
 **Solving.** A greedy solution (largest capped, requirement-normalised gain first, then redundant
 poses removed, then pairs of poses replaced by one candidate while one can: a 2-for-1 local
-search) gives an upper bound; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
+search) gives an upper bound; on models of more than :data:`DESTROY_MIN_ELEMENTS` elements a
+destroy-and-repair search (:func:`_destroy_repair`: 2–3 poses out at random, the greedy
+completes the rest, seeded) then looks for a smaller plan for a share of the time limit; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
 the pose count alone (an integral objective, which HiGHS uses to prune) under a time limit, and
 the tie-break cost is applied afterwards by swapping chosen poses for cheaper ones that keep
 every requirement met. Candidates whose coverage rows repeat another's are dropped from the ILP
@@ -47,8 +49,10 @@ with a lower bound (HiGHS's dual bound or the area bound, whichever is higher) a
 solved on a *core* of the candidates, as large set-covering codes do: the greedy solution and the
 :data:`CORE_PER_STEP` best-scoring candidates of each greedy step. Restricted to the core, the
 elements merge by their coverage over the core alone, so the model shrinks by orders of
-magnitude. The core's plan is feasible for the whole problem (its coverage is checked on all
-elements), at most the greedy size, and optimal among the core (``core_optimal``). On models of
+magnitude (under redundancy each triangle keeps the whole problem's need, min(k, all its
+candidates), not the core's count of them, so that the core's plan meets the whole problem). The
+core's plan is feasible for the whole problem (its coverage is checked on all elements), at most
+the greedy size, and optimal among the core (``core_optimal``). On models of
 at most :data:`CORE_MIN_ELEMENTS` elements, or of at most :data:`WHOLE_MAX_CANDIDATES`
 candidates, the whole model is then searched for a plan with fewer poses than that; above both
 (simulated matrices: noisy coverage edges leave 33k elements on the Pocket example, 134k on a
@@ -143,7 +147,8 @@ STATUS_MEANING = {
     "core_optimal": ("the fewest poses among the core's candidates (the greedy's and their runners-up); the bound "
                      "holds for all candidates, and the gap is what is left unproved, not what the plan loses"),
     "time_limit": "HiGHS's best plan at its time limit; the gap is what is left unproved",
-    "greedy": "the greedy plan (improved by swaps): nothing better was found in time; the gap is what is left unproved",
+    "greedy": ("the greedy plan (improved by swaps and by re-choosing a few poses at a time): nothing better was "
+               "found in time; the gap is what is left unproved"),
     "beam": "the beam search's plan, fewer poses than the set cover's",
     "empty": "nothing to choose",
     "infeasible": "no plan with one exposure set per pose meets every face",
@@ -322,19 +327,29 @@ def compress(A, areas, group_lists):
     return A_c, areas_c, remapped
 
 
-def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True, redundancy: int = 1) -> _Model:
+def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True, redundancy: int = 1,
+            need=None) -> _Model:
+    """The reduced model of an instance (module docstring, "Reduction"). ``need``: optional
+    (n_triangles,) int, the poses each triangle needs, where the candidates here are a part of
+    a larger problem's (the core of :func:`solve`): the larger problem's min(redundancy, its
+    candidates covering the triangle). A triangle that the candidates here cover fewer times
+    cannot count and drops out; triangles merge only with triangles of the same need. Default:
+    min(redundancy, the candidates here covering it)."""
     tri = np.unique(np.concatenate([g[0] for g in groups])) if groups else np.zeros(0, np.int64)
     # columns selected only where the selection drops some (a robust instance's matrix is
     # gigabytes: each copy counts); sel sorted and unique, so its ends say whether it is all
     every = lambda sel, n: len(sel) == n and (n == 0 or (sel[0] == 0 and sel[-1] == n - 1))  # noqa: E731
     A_sel = A if every(tri, A.shape[1]) else A[:, tri]
     nnz = np.diff(A_sel.indptr)
-    keep = nnz > 0                                          # uncovered triangles drop out
+    t_need = None if need is None else np.asarray(need, np.int64)[tri]
+    keep = nnz > 0 if t_need is None else (nnz > 0) & (nnz >= t_need)     # uncovered triangles drop out
     kept = np.flatnonzero(keep)
     A_kept = A_sel if every(kept, A_sel.shape[1]) else A_sel[:, kept]
     element = np.full(A.shape[1], -1, np.int64)
     if merge:
         labels = _signatures(A_kept)
+        if t_need is not None:                              # one need per element
+            labels = np.unique(labels * (int(t_need.max(initial=1)) + 1) + t_need[kept], return_inverse=True)[1]
         uniq, first = np.unique(labels, return_index=True)
         element[tri[keep]] = labels
         B = A_kept if np.array_equal(first, np.arange(A_kept.shape[1])) else A_kept[:, first]
@@ -363,7 +378,12 @@ def _reduce(A: sp.csc_matrix, areas: np.ndarray, groups, merge: bool = True, red
     unmet = [g for g in range(len(groups)) if reachable[g] < req[g]]
     active = (req > 0) & (reachable >= req)
     B = sp.csc_matrix(B, dtype=bool)
-    need = np.minimum(max(1, int(redundancy)), np.diff(B.indptr)).astype(np.int64)
+    if t_need is None:
+        need = np.minimum(max(1, int(redundancy)), np.diff(B.indptr)).astype(np.int64)
+    else:
+        # every triangle of an element has its need (merged by it); the element's first one's
+        first_kept = first if merge else np.arange(len(kept))
+        need = t_need[kept][first_kept].astype(np.int64)
     return _Model(B, W, face_area, req, unmet, active, need)
 
 
@@ -386,7 +406,7 @@ def _covered_by(model: _Model, chosen) -> np.ndarray:
 
 
 def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = None,
-            labels: np.ndarray | None = None) -> list[int]:
+            labels: np.ndarray | None = None, start=()) -> list[int]:
     """Greedy cover of the active groups, then reverse deletion of redundant poses.
 
     Each step takes the candidate with the largest Σ_g min(gain_g, deficit_g) / required_g
@@ -395,7 +415,9 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
     element's gain is its area / k_e for each pose it still lacks (progress towards k_e).
     ``runners_up``, when given, receives the :data:`CORE_PER_STEP` best-scoring candidates of
     every step (the core of :func:`solve`). ``labels`` (``exclusive`` of :func:`solve`): a
-    candidate whose label ≥ 0 is another chosen one's is not taken.
+    candidate whose label ≥ 0 is another chosen one's is not taken. ``start``: candidates taken
+    before the first step (the repair of :func:`_destroy_repair`); the reverse deletion looks at
+    them too.
     """
     B = model.B.tocsr().astype(float)
     act = np.flatnonzero(model.active)
@@ -406,6 +428,11 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
     chosen: list[int] = []
     blocked = np.zeros(B.shape[0], bool)
     tie = np.zeros(B.shape[0]) if cost is None else cost / (cost.max() + 1.0) * 1e-9
+    for j in start:
+        chosen.append(int(j))
+        if labels is not None and labels[j] >= 0:
+            blocked |= labels == labels[j]
+        count += (np.asarray(B[j].todense()).ravel() > 0)
     while True:
         # what each group still lacks in area covered k_e times (> 0 until it is met) caps the
         # gain, which counts progress 1 / k_e per pose towards an element's k_e
@@ -511,7 +538,7 @@ def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: 
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
           merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True,
-          search=None, exclusive=None) -> CoverResult:
+          search=None, exclusive=None, need=None) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -538,10 +565,12 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             that only candidates of one label together could meet is then out of reach, yet is
             not listed in ``unmet`` (which looks at the union of all candidates): the result is
             ``feasible`` False.
+        need: optional (n_triangles,) int, the poses each triangle needs when these candidates
+            are part of a larger problem's (the core): see :func:`_reduce`.
     """
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
-    model = _reduce(A, areas, groups, merge, redundancy)
+    model = _reduce(A, areas, groups, merge, redundancy, need)
     n_c = A.shape[0]
     c_x = _objective_weights(cost, n_c)
     labels = None
@@ -591,7 +620,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     best_ok = labels is None or _feasible(model, _covered_by(model, best))
     if best_ok and len(best) <= area_bound:
         return finish(best, "optimal", area_bound)
-    core = sorted(runners_up | set(greedy))
+    if best_ok and len(best) > 2 and model.B.shape[1] > DESTROY_MIN_ELEMENTS:
+        # re-choosing a few poses in the context of the others, which the greedy cannot: its
+        # plan is the incumbent of the exact searches below, and their cut is one pose under it
+        found, _ = _destroy_repair(model, best, cost, labels, DESTROY_TIME_SHARE * time_limit, lower=area_bound)
+        if len(found) < len(best):
+            found = _two_for_one(model, found, labels)
+            best = _cheaper_swaps(model, found, c_x, labels)
+            if len(best) <= area_bound:
+                return finish(best, "optimal", area_bound)
+    core = sorted(runners_up | set(greedy) | set(best))
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         chosen, core_status = _solve_core(A, areas, groups, model, np.asarray(core, np.int64), c_x,
                                           max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy,
@@ -752,9 +790,14 @@ def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarr
     over the core alone: (chosen, status) with chosen feasible for the whole problem (None if
     not, which would be a numerical slip) and status "core_optimal" when HiGHS proves it optimal
     among the core's candidates, else that of the core's solve."""
+    # under redundancy a triangle needs min(k, its candidates) poses of the whole problem: the
+    # core's own count of its candidates would ask less of one the core covers once, and the
+    # core's plan would fail the whole problem (measured: the flange's simulated plan with
+    # inter-reflection at redundancy 2 kept its greedy 11 poses for that)
+    need = np.minimum(int(redundancy), np.diff(A.indptr)) if redundancy > 1 else None
     sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
                 time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False,
-                exclusive=None if labels is None else labels[core])
+                exclusive=None if labels is None else labels[core], need=need)
     chosen = [int(core[j]) for j in sub.chosen]
     if not (sub.feasible and _feasible(model, _covered_by(model, chosen))):
         return None, "greedy"
@@ -809,6 +852,56 @@ def _two_for_one(model: _Model, chosen: list[int], labels: np.ndarray | None = N
             if improved:
                 break
     return chosen
+
+
+#: The destroy-and-repair search of :func:`solve` (:func:`_destroy_repair`): poses removed per
+#: round, rounds at most, and its share of the time limit.
+DESTROY_POSES = (2, 3)
+DESTROY_ROUNDS = 200
+#: ... and it stops after this many rounds without a smaller plan
+DESTROY_PATIENCE = 60
+#: Merged elements above which :func:`solve` runs it: on smaller models HiGHS proves the optimum
+#: in seconds from the greedy's incumbent, and the rounds would only cost time.
+DESTROY_MIN_ELEMENTS = 5_000
+DESTROY_TIME_SHARE = 0.25
+
+
+def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, labels: np.ndarray | None,
+                    budget_s: float, seed: int = 0, rounds: int = DESTROY_ROUNDS,
+                    lower: float = 0.0) -> tuple[list[int], int]:
+    """Iterated greedy below a feasible plan, as large set-covering heuristics do (Jacobs and
+    Brusco's local search; "destroy and repair"): each round takes 2 or 3 poses out of the current
+    plan at random and lets the greedy complete what is left (:func:`_greedy` from it, reverse
+    deletion included); a plan of fewer poses becomes the best, one of as many the current (a
+    walk over the plateau of equal plans). Running the 2-for-1 search in every round found the
+    optimum of one more of 8 random instances (14 candidates) where the greedy missed it, at 5×
+    the time. The greedy's capped gains
+    make its first steps good and its last ones poor; re-choosing a few poses in the context of
+    the others is what it cannot do alone (on the plan found, the caller's 2-for-1 search and exact
+    searches go on). Seeded (``seed``): the same instance gives the same
+    plan. Stops after ``rounds`` rounds, :data:`DESTROY_PATIENCE` rounds without a smaller plan,
+    ``budget_s`` seconds, or at a plan of ``lower`` poses (a lower bound: nothing smaller exists).
+
+    Returns (the best plan, the rounds run)."""
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    current, best = list(best), list(best)
+    done = since = 0
+    while done < rounds and time.perf_counter() - t0 < budget_s and len(current) >= 2 and len(best) > lower:
+        done += 1
+        d = min(int(rng.choice(DESTROY_POSES)), len(current) - 1)
+        out = set(int(k) for k in rng.choice(len(current), size=d, replace=False))
+        kept = [j for i, j in enumerate(current) if i not in out]
+        plan = _greedy(model, cost, labels=labels, start=kept)
+        if not _feasible(model, _covered_by(model, plan)):
+            continue                                        # (the greedy stalled under `labels`)
+        if len(plan) < len(best):
+            best, since = list(plan), done
+        if done - since >= DESTROY_PATIENCE:
+            break
+        if len(plan) <= len(current):
+            current = list(plan)
+    return best, done
 
 
 def _taken(labels: np.ndarray | None, chosen) -> set:
