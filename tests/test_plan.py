@@ -229,6 +229,44 @@ def test_vpp_plan_bad_roi(tmp_path):
     assert rc == 2 and not out.exists()
 
 
+def test_the_default_placement_rests_the_part_on_the_table(box, tmp_path, capsys):
+    """A part whose CAD origin is at its centre (the box shifted down by half its 25 mm height)
+    stands on the table by default, in `vpp plan` and vpp.plan() alike: its origin 12.5 mm above
+    the base's z = 0, the joints for that; an explicit placement is taken as given; a part laid
+    upside down rests on its top."""
+    from dataclasses import replace
+
+    import vpp
+    from vpp.cli import main
+    from vpp.planning.reach import fk, part_placement, resting_on_table
+
+    centred = replace(box, vertices=box.vertices - [0.0, 0.0, 12.5])
+    roi = {"specs": [{"name": "top", "type": "flatness", "faces": [1]}]}
+    p = vpp.plan(centred, roi, coverage="fov", candidate_options=OPTS, seed=3)
+    T = np.array(p.solver["part_in_base"])
+    assert p.ok and np.allclose(T[:3, 3], [500.0, 0.0, 12.5])
+    low = (centred.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].min()
+    assert abs(low) < 1e-9
+    mount = np.array(p.solver["flange_to_scanner"])
+    for q in p.to_dict()["poses"]:       # the joints reach the pose over the part where it stands
+        reached = fk(np.radians(q["joints_deg"])) @ mount
+        assert np.allclose(reached[:3, 3], (T @ np.array(q["T_part_scanner"]))[:3, 3], atol=0.01)
+    down = resting_on_table(centred.vertices, part_placement((500.0, 0.0, 0.0), "-z"))
+    assert np.isclose(down[2, 3], 12.5) and np.isclose((centred.vertices @ down[:3, :3].T)[:, 2].min() + 12.5, 0)
+    # the command: the same placement, said in its progress; --part-in-base as given
+    mesh = tmp_path / "centred.ply"
+    write_mesh_ply(mesh, centred.vertices, centred.triangles, face_id=centred.face_ids)
+    (tmp_path / "roi.json").write_text(json.dumps(roi))
+    for flags, z in [([], 12.5), (["--part-in-base", "500", "0", "30"], 30.0)]:
+        out = tmp_path / f"plan{len(flags)}"
+        rc = main(["plan", str(mesh), "--roi", str(tmp_path / "roi.json"), "--coverage", "fov", "--cap-views", "8",
+                   "--out", str(out), *flags])
+        placed = np.array(json.loads((out / "plan.json").read_text())["solver"]["part_in_base"])
+        said = capsys.readouterr().err
+        assert rc == 0 and np.isclose(placed[2, 3], z), flags
+        assert ("rests on the table: its origin 12.5 mm above it" in said) == (not flags), said
+
+
 def test_library_call(box, tmp_path):
     import vpp
 

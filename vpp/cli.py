@@ -301,11 +301,16 @@ def cmd_plan(args) -> int:
     roi = load_roi(args.roi, part)
     robot = None
     if not args.no_robot:
-        from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
+        from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement, resting_on_table
 
         at = args.part_in_base if args.part_in_base else DEFAULT_T_BASE_PART[:3, 3]
-        robot = Robot(part_in_base=part_placement(at, "+z" if args.part_up == "auto" else args.part_up,
-                                                  args.part_yaw), flange_to_scanner=mount)
+        T = part_placement(at, "+z" if args.part_up == "auto" else args.part_up, args.part_yaw)
+        if not args.part_in_base:          # the default: on the table, whatever the CAD origin
+            T = resting_on_table(part.vertices, T)
+            if abs(T[2, 3] - at[2]) > 0.01:
+                say(f"the part rests on the table: its origin {T[2, 3]:.1f} mm above it "
+                    "(--part-in-base X Y Z places the origin itself)")
+        robot = Robot(part_in_base=T, flange_to_scanner=mount)
     predictor = None
     if args.coverage == "learned":
         from vpp.coverage.predict import load_predictor
@@ -742,7 +747,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"camera resolution of the simulated model (default {SIMULATED_SCALE})")
     p.add_argument("--no-robot", action="store_true", help="skip the UR5e reachability check")
     p.add_argument("--part-in-base", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
-                   help="part origin in the robot base frame, mm (default 500 0 0)")
+                   help="part origin in the robot base frame, mm (default: 500 0, its lowest point on the "
+                        "table, z = 0)")
     p.add_argument("--part-up", choices=("+x", "-x", "+y", "-y", "+z", "-z", "auto"), default="+z",
                    help="the part axis that points up in the cell: the part laid on another face "
                         "(default +z: as in the CAD; auto: the placement whose reachable poses can see "

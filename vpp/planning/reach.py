@@ -533,6 +533,20 @@ def _translation(x, y, z) -> np.ndarray:
 #: base along base +x, part z up = base z up.
 DEFAULT_T_BASE_PART = _translation(500.0, 0.0, 0.0)
 
+def resting_on_table(vertices: np.ndarray, T_base_part: np.ndarray) -> np.ndarray:
+    """``T_base_part`` moved along the vertical so that the part's lowest point lies on the table,
+    z = 0 of the base (the robot's mounting plane, which the arm's links keep clear of): the
+    default placement of a part whose CAD origin is not at its bottom (the NIST parts' origins lie
+    100–250 mm above theirs), which otherwise stands in the table while the candidates put the
+    table under its lowest point. Orientation and x, y are kept."""
+    T = np.array(T_base_part, float)
+    v = np.asarray(vertices, float)
+    if len(v):
+        low = float((v @ T[2, :3]).min()) + T[2, 3]
+        T[2, 3] -= low
+    return T
+
+
 #: the part axes that ``part_placement`` can turn up
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 

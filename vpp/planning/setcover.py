@@ -38,10 +38,11 @@ patches: 100k triangles under 500 random disk-shaped patches leave about 12.7k e
 poses removed, then pairs of poses replaced by one candidate while one can: a 2-for-1 local
 search) gives an upper bound; on models of more than :data:`DESTROY_MIN_ELEMENTS` elements a
 destroy-and-repair search (:func:`_destroy_repair`: 2–3 poses out at random, the greedy
-completes the rest, seeded) then looks for a smaller plan for a share of the time limit; then ``scipy.optimize.milp`` (HiGHS branch and cut) minimises
-the pose count alone (an integral objective, which HiGHS uses to prune) under a time limit, and
-the tie-break cost is applied afterwards by swapping chosen poses for cheaper ones that keep
-every requirement met. Candidates whose coverage rows repeat another's are dropped from the ILP
+completes the rest, seeded) then looks for a smaller plan for a share of the time limit; then
+``scipy.optimize.milp`` (HiGHS branch and cut) minimises the pose count alone (an integral
+objective, which HiGHS uses to prune) under a time limit, and the tie-break cost is applied
+afterwards by swapping chosen poses for cheaper ones that keep every requirement met.
+Candidates whose coverage rows repeat another's are dropped from the ILP
 (all but the cheapest, or the k cheapest under redundancy k). The best plan found is returned,
 with a lower bound (HiGHS's dual bound or the area bound, whichever is higher) and the gap.
 
@@ -792,8 +793,8 @@ def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarr
     among the core's candidates, else that of the core's solve."""
     # under redundancy a triangle needs min(k, its candidates) poses of the whole problem: the
     # core's own count of its candidates would ask less of one the core covers once, and the
-    # core's plan would fail the whole problem (measured: the flange's simulated plan with
-    # inter-reflection at redundancy 2 kept its greedy 11 poses for that)
+    # core's plan would fail the whole problem and be thrown away (the flange's simulated plan
+    # with inter-reflection at redundancy 2 kept its greedy plan so)
     need = np.minimum(int(redundancy), np.diff(A.indptr)) if redundancy > 1 else None
     sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
                 time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False,
@@ -870,19 +871,19 @@ def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, lab
                     budget_s: float, seed: int = 0, rounds: int = DESTROY_ROUNDS,
                     lower: float = 0.0) -> tuple[list[int], int]:
     """Iterated greedy below a feasible plan, as large set-covering heuristics do (Jacobs and
-    Brusco's local search; "destroy and repair"): each round takes 2 or 3 poses out of the current
-    plan at random and lets the greedy complete what is left (:func:`_greedy` from it, reverse
-    deletion included); a plan of fewer poses becomes the best, one of as many the current (a
-    walk over the plateau of equal plans). Running the 2-for-1 search in every round found the
-    optimum of one more of 8 random instances (14 candidates) where the greedy missed it, at 5×
-    the time. The greedy's capped gains
-    make its first steps good and its last ones poor; re-choosing a few poses in the context of
-    the others is what it cannot do alone (on the plan found, the caller's 2-for-1 search and exact
-    searches go on). Seeded (``seed``): the same instance gives the same
-    plan. Stops after ``rounds`` rounds, :data:`DESTROY_PATIENCE` rounds without a smaller plan,
-    ``budget_s`` seconds, or at a plan of ``lower`` poses (a lower bound: nothing smaller exists).
+    Brusco's local search, 1995; "destroy and repair"): each round takes 2 or 3 poses out of the
+    current plan at random and lets the greedy complete what is left (:func:`_greedy` from it,
+    reverse deletion included); a plan of fewer poses becomes the best, one of as many the current
+    (a walk over the plateau of equal plans). The greedy's capped gains make its first steps good
+    and its last ones poor; re-choosing a few poses in the context of the others is what it cannot
+    do alone (on the plan found, the caller's 2-for-1 search and exact searches go on). Running
+    the 2-for-1 search in every round found the optimum of one more of 8 random instances (14
+    candidates) where the greedy missed it, at 5× the time: not done.
 
-    Returns (the best plan, the rounds run)."""
+    Seeded (``seed``): the same instance gives the same plan. Stops after ``rounds`` rounds,
+    :data:`DESTROY_PATIENCE` rounds without a smaller plan, ``budget_s`` seconds, or at a plan of
+    ``lower`` poses (a lower bound: nothing smaller exists). Returns (the best plan, the rounds
+    run)."""
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     current, best = list(best), list(best)
