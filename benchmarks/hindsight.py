@@ -43,7 +43,7 @@ from vpp.coverage.visibility import visible
 from vpp.parallel import pool_map
 from vpp.planning.matrix import coverage_matrix
 from vpp.planning.plan import Plan, PlannedPose, face_requirements, placed, reachable_candidates, robot_visits
-from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement
+from vpp.planning.reach import Robot, default_placement
 from vpp.planning.robust import planner_shortlist, setups_met
 from vpp.planning.roi import load_roi
 from vpp.planning.setcover import exhaustive_blocks
@@ -60,7 +60,7 @@ EXPOSURES = (250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0)
 def pool(part, roi_mask, scanner, workers: int, say):
     """The planner's reachable candidates at the seven exposures, their views' joints, and the
     shipped model's coverage matrix of them (what :func:`vpp.planning.plan.plan` short-lists from)."""
-    robot = Robot(part_in_base=part_placement(DEFAULT_T_BASE_PART[:3, 3], "+z", 0.0))
+    robot = Robot(part_in_base=default_placement(part.vertices))
     part_p, robot, turn, _ = placed(part, robot)
     if turn is not None:
         raise SystemExit("hindsight.py: a part planned turned is not handled here")

@@ -41,7 +41,7 @@ def plan(part, roi, scanner=None, **options):
     from vpp.errors import RoiError
     from vpp.planning.plan import check_options, file_hash
     from vpp.planning.plan import plan as _plan
-    from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement, resting_on_table
+    from vpp.planning.reach import Robot, default_placement
     from vpp.planning.roi import Roi, load_roi, parse_roi
     from vpp.simulation.part import Part, load_part
     from vpp.simulation.scanner import Scanner
@@ -109,9 +109,7 @@ def plan(part, roi, scanner=None, **options):
         scanner = Scanner.load(scanner)
     robot = options.pop("robot", "default")
     if isinstance(robot, str) and robot == "default":
-        # as `vpp plan` places it: 500 mm in front of the base, its lowest point on the table
-        robot = Robot(part_in_base=resting_on_table(part.vertices, part_placement(DEFAULT_T_BASE_PART[:3, 3],
-                                                                                  "+z", 0.0)))
+        robot = Robot(part_in_base=default_placement(part.vertices))      # as `vpp plan` places it
     elif robot is False:
         robot = None
     elif robot is not None and not isinstance(robot, Robot):

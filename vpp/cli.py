@@ -301,13 +301,14 @@ def cmd_plan(args) -> int:
     roi = load_roi(args.roi, part)
     robot = None
     if not args.no_robot:
-        from vpp.planning.reach import DEFAULT_T_BASE_PART, Robot, part_placement, resting_on_table
+        from vpp.planning.reach import Robot, default_placement, part_placement
 
-        at = args.part_in_base if args.part_in_base else DEFAULT_T_BASE_PART[:3, 3]
-        T = part_placement(at, "+z" if args.part_up == "auto" else args.part_up, args.part_yaw)
-        if not args.part_in_base:          # the default: on the table, whatever the CAD origin
-            T = resting_on_table(part.vertices, T)
-            if abs(T[2, 3] - at[2]) > 0.01:
+        up = "+z" if args.part_up == "auto" else args.part_up
+        if args.part_in_base:
+            T = part_placement(args.part_in_base, up, args.part_yaw)
+        else:                              # on the table, whatever the CAD origin
+            T = default_placement(part.vertices, up, args.part_yaw)
+            if abs(T[2, 3]) > 0.01:
                 say(f"the part rests on the table: its origin {T[2, 3]:.1f} mm above it "
                     "(--part-in-base X Y Z places the origin itself)")
         robot = Robot(part_in_base=T, flange_to_scanner=mount)

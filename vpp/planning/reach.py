@@ -533,6 +533,7 @@ def _translation(x, y, z) -> np.ndarray:
 #: base along base +x, part z up = base z up.
 DEFAULT_T_BASE_PART = _translation(500.0, 0.0, 0.0)
 
+
 def resting_on_table(vertices: np.ndarray, T_base_part: np.ndarray) -> np.ndarray:
     """``T_base_part`` moved along the vertical so that the part's lowest point lies on the table,
     z = 0 of the base (the robot's mounting plane, which the arm's links keep clear of): the
@@ -545,6 +546,13 @@ def resting_on_table(vertices: np.ndarray, T_base_part: np.ndarray) -> np.ndarra
         low = float((v @ T[2, :3]).min()) + T[2, 3]
         T[2, 3] -= low
     return T
+
+
+def default_placement(vertices: np.ndarray, up: str = "+z", yaw_deg: float = 0.0) -> np.ndarray:
+    """The placement of ``vpp plan`` without ``--part-in-base`` and of ``vpp.plan()``'s default
+    cell: ``up`` up, turned ``yaw_deg``, the origin 500 mm in front of the base (x, y of
+    :data:`DEFAULT_T_BASE_PART`), the lowest point on the table (:func:`resting_on_table`)."""
+    return resting_on_table(vertices, part_placement(DEFAULT_T_BASE_PART[:3, 3], up, yaw_deg))
 
 
 #: the part axes that ``part_placement`` can turn up

@@ -429,11 +429,15 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
     chosen: list[int] = []
     blocked = np.zeros(B.shape[0], bool)
     tie = np.zeros(B.shape[0]) if cost is None else cost / (cost.max() + 1.0) * 1e-9
-    for j in start:
+
+    def take(j: int) -> None:
         chosen.append(int(j))
         if labels is not None and labels[j] >= 0:
-            blocked |= labels == labels[j]
-        count += (np.asarray(B[j].todense()).ravel() > 0)
+            blocked[:] |= labels == labels[j]
+        count[:] += (np.asarray(B[j].todense()).ravel() > 0)
+
+    for j in start:
+        take(j)
     while True:
         # what each group still lacks in area covered k_e times (> 0 until it is met) caps the
         # gain, which counts progress 1 / k_e per pose towards an element's k_e
@@ -452,10 +456,7 @@ def _greedy(model: _Model, cost: np.ndarray | None, runners_up: set | None = Non
         if runners_up is not None:
             top = np.argsort(-(score - tie), kind="stable")[:CORE_PER_STEP]
             runners_up.update(int(k) for k in top if score[k] > 0)
-        chosen.append(j)
-        if labels is not None and labels[j] >= 0:
-            blocked |= labels == labels[j]
-        count += (np.asarray(B[j].todense()).ravel() > 0)
+        take(j)
     # reverse deletion: drop poses that the others make redundant (costliest first)
     order = sorted(chosen, key=lambda j: (-(0 if cost is None else cost[j]), -chosen.index(j)))
     for j in order:
@@ -856,15 +857,15 @@ def _two_for_one(model: _Model, chosen: list[int], labels: np.ndarray | None = N
 
 
 #: The destroy-and-repair search of :func:`solve` (:func:`_destroy_repair`): poses removed per
-#: round, rounds at most, and its share of the time limit.
+#: round, rounds at most, rounds without a smaller plan before it stops, and its share of the
+#: time limit.
 DESTROY_POSES = (2, 3)
 DESTROY_ROUNDS = 200
-#: ... and it stops after this many rounds without a smaller plan
 DESTROY_PATIENCE = 60
+DESTROY_TIME_SHARE = 0.25
 #: Merged elements above which :func:`solve` runs it: on smaller models HiGHS proves the optimum
 #: in seconds from the greedy's incumbent, and the rounds would only cost time.
 DESTROY_MIN_ELEMENTS = 5_000
-DESTROY_TIME_SHARE = 0.25
 
 
 def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, labels: np.ndarray | None,
