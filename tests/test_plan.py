@@ -356,7 +356,6 @@ def test_a_face_short_of_its_requirement_still_gets_what_the_candidates_can_give
     normal) acquire a tenth of it under the simulated model: its spec is unreachable, yet the plan
     covers at least BEST_EFFORT of what all candidates together give it instead of leaving it
     out (an empty plan)."""
-    from vpp.planning.candidates import generate_candidates
     from vpp.planning.matrix import coverage_matrix
     from vpp.planning.plan import BEST_EFFORT
 
@@ -1006,3 +1005,50 @@ def test_the_benchmark_finishes_a_short_execution_with_poses_that_face_what_it_m
     assert axis @ n3 < -0.5, (axis, n3)
     whole = ftr.finishing_visits(box, roi, req, Scanner.preset(), None, (150.0,), 1, (), candidate_options=opts)
     assert whole and all(len(v) == 1 for v in whole)
+
+
+@pytest.fixture(scope="module")
+def plate():
+    """A 300 x 200 x 20 mm plate on z = 0, larger than the field of view (ids as faced_box's)."""
+    from scenes import box_mesh, make_part
+    from vpp.simulation.part import Part
+
+    v, t = box_mesh([-150, -100, 0], [150, 100, 20], subdivisions=5)
+    part = make_part([(v, t)])
+    n = part.normals
+    fid = 1 + np.argmax(np.stack([n[:, 2], -n[:, 2], n[:, 0], -n[:, 0], n[:, 1], -n[:, 1]], 1), axis=1)
+    return Part(part.vertices, part.triangles, fid.astype(np.int64), {1: "top", 2: "bottom"}, name="plate")
+
+
+def test_the_margin_tie_break_and_a_headroom_floor(plate):
+    """The plate's top at 30 %, each triangle twice (FOV): of the 4-pose plans, the set cover's
+    own leaves the top 0.13 of its headroom (what the poses see at all above 30 %, over what
+    every candidate sees above it), the margin tie-break's 0.74 with as many poses;
+    ``min_headroom=0.9`` takes more poses and leaves at least 0.9, recomputed here from the
+    poses' own visibility and every candidate's."""
+    from vpp.coverage.visibility import visible
+    from vpp.planning.candidates import generate_candidates
+    from vpp.simulation.config import ScanConfig
+
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": ["top"],
+                                "required_coverage": 0.3}]}, plate)
+    kw = dict(coverage="fov", candidate_options=OPTS, redundancy=2)
+    own = plan(plate, roi, Scanner.preset(), margin=False, **kw)
+    tied = plan(plate, roi, Scanner.preset(), **kw)
+    floor = plan(plate, roi, Scanner.preset(), min_headroom=0.9, **kw)
+    assert len(tied.poses) == len(own.poses) and tied.ok and own.ok
+    assert own.solver["headroom"]["share"] < 0.3 < 0.6 < tied.solver["headroom"]["share"]
+    h = floor.solver["headroom"]
+    assert h["min_headroom"] == 0.9 and h["share"] >= 0.9 - 1e-6 and floor.ok
+    assert len(floor.poses) > len(tied.poses)
+    top = plate.face_ids == 1
+
+    def seen_share(poses):
+        seen = np.zeros(plate.n_triangles, bool)
+        for p in poses:
+            seen |= visible(plate, Scanner.preset(), ScanConfig(p.T_part_scanner, p.exposure_us))
+        return plate.areas[seen & top].sum() / plate.areas[top].sum()
+
+    # share = (seen − 0.3) / (reach − 0.3): both plans imply the same reach, what every candidate sees
+    reach = [0.3 + (seen_share(p.poses) - 0.3) / p.solver["headroom"]["share"] for p in (own, floor)]
+    assert abs(reach[0] - reach[1]) < 1e-6 and 0.5 < reach[0] <= 1 + 1e-9, reach

@@ -209,6 +209,7 @@ def test_cli_rejects_a_negative_setup_count(box, tmp_path):
     r.write_text(json.dumps({"specs": [{"name": "t", "type": "flatness", "faces": [1]}]}))
     assert main(["plan", str(mesh), "--roi", str(r), "--robust", "-1", "--out", str(tmp_path / "o"), "-q"]) == 2
     for bad in (["--robust-margin", "1.5"], ["--robust-margin", "-0.1"], ["--holdout", "-1"], ["--workers", "0"],
+                ["--min-headroom", "1"], ["--min-headroom", "-0.2"],
                 ["--exposures-per-pose", "0"]):
         assert main(["plan", str(mesh), "--roi", str(r), "--robust", "2", *bad, "--out", str(tmp_path / "o"),
                      "-q"]) == 2

@@ -1,3 +1,4 @@
+import itertools
 import time
 
 import numpy as np
@@ -764,3 +765,88 @@ def test_the_core_asks_each_triangle_the_whole_problems_redundancy(monkeypatch):
         accepted += r.status == "core_optimal"
     # with the core's own counts, 6 of these 60 cores gave a plan the whole problem refuses
     assert len(refused) >= 30 and not any(refused) and accepted >= 30
+
+
+def _min_headroom(A, areas, groups, chosen, redundancy=1):
+    """The weakest group's share of its headroom, computed on the triangles (not the model)."""
+    cov = group_coverage(A, areas, groups, chosen, redundancy)
+    reach = group_coverage(A, areas, groups, range(len(A)), redundancy)
+    shares = [(c - r) / (m - r) for c, m, (_, r) in zip(cov, reach, groups) if m - r > 1e-9]
+    return min(shares, default=1.0)
+
+
+def test_the_margin_tie_break_takes_the_plan_with_the_most_headroom():
+    # one face of 10 unit triangles, 30 % required: candidate 0 gives exactly 30 %, candidate 1
+    # gives 60 % (all that can be had): both are one-pose plans; the plain solver takes the first
+    A = np.zeros((2, 10), bool)
+    A[0, :3] = True
+    A[1, :6] = True
+    areas = np.ones(10)
+    groups = [(np.arange(10), 0.3)]
+    assert solve(A, areas, groups).chosen == [0]
+    r = solve(A, areas, groups, margin=True)
+    assert r.chosen == [1] and r.status == "optimal" and r.feasible
+
+
+def test_the_margin_tie_break_keeps_the_size_and_raises_the_weakest_face(rng):
+    raised = reached = several = 0
+    for trial in range(40):
+        A, areas, groups = random_instance(rng, n_c=int(rng.integers(5, 10)))
+        plain = solve(A, areas, groups, time_limit=10)
+        r = solve(A, areas, groups, time_limit=10, margin=True)
+        assert len(r.chosen) == len(plain.chosen), trial
+        assert r.feasible and satisfied(A, areas, groups, r.chosen, r.unmet), trial
+        if not plain.chosen:
+            continue
+        sat = [g for g in range(len(groups)) if g not in r.unmet and groups[g][1] > 0]
+        sub = [groups[g] for g in sat]
+        h_plain, h = _min_headroom(A, areas, sub, plain.chosen), _min_headroom(A, areas, sub, r.chosen)
+        assert h >= h_plain - 1e-9, trial
+        raised += h > h_plain + 1e-9
+        # the best of every plan of that size, by brute force: one swap reaches it from a
+        # one-pose plan; a swap search from a larger one nearly always (37 of 38 of seed 1's)
+        best = max(_min_headroom(A, areas, sub, c) for c in itertools.combinations(range(len(A)), len(r.chosen))
+                   if satisfied(A, areas, groups, list(c), r.unmet))
+        assert h >= best - 1e-9 or len(r.chosen) > 1, trial
+        several += len(r.chosen) > 1
+        reached += len(r.chosen) > 1 and h >= best - 1e-9
+    assert raised >= 5 and several >= 10 and reached >= 0.85 * several, (raised, reached, several)
+
+
+def test_the_margin_tie_break_under_redundancy_and_one_set_per_pose(rng):
+    for trial in range(20):
+        A, areas, groups = random_instance(rng, n_c=8)
+        labels = np.repeat(np.arange(4), 2)
+        plain = solve(A, areas, groups, time_limit=10, redundancy=2, exclusive=labels)
+        r = solve(A, areas, groups, time_limit=10, redundancy=2, exclusive=labels, margin=True)
+        if not plain.feasible:
+            continue
+        assert len(r.chosen) == len(plain.chosen) and r.feasible, trial
+        assert len({int(labels[j]) for j in r.chosen}) == len(r.chosen), trial
+        cov = group_coverage(A, areas, groups, r.chosen, 2)
+        assert all(cov[g] >= q - 1e-9 for g, (_, q) in enumerate(groups) if g not in r.unmet), trial
+
+
+def test_a_headroom_floor_is_met_by_the_fewest_poses(rng):
+    from vpp.planning.plan import headroom_instance, plan_headroom
+
+    for trial in range(25):
+        A, areas, groups = random_instance(rng, n_c=7)
+        for k in (1, 2):
+            A2, areas2, groups2, need = headroom_instance(sp.csc_matrix(A), areas, groups, 0.4, k)
+            r = solve(A2, areas2, groups2, redundancy=k, need=need, time_limit=10)
+            reach = group_coverage(A, areas, groups, range(len(A)))
+            can = [g for g, (_, q) in enumerate(groups) if reach[g] >= q - 1e-9]
+
+            def ok(c):
+                cov_k = group_coverage(A, areas, groups, c, k)
+                cov_1 = group_coverage(A, areas, groups, c, 1)
+                return all(cov_k[g] >= groups[g][1] - 1e-9 and
+                           cov_1[g] >= groups[g][1] + 0.4 * max(0.0, reach[g] - groups[g][1]) - 1e-9 for g in can)
+
+            fewest = next((n for n in range(len(A) + 1) for c in itertools.combinations(range(len(A)), n)
+                           if ok(list(c))), None)
+            assert r.feasible and ok(r.chosen), (trial, k)
+            assert len(r.chosen) == fewest, (trial, k, len(r.chosen), fewest)
+            h = plan_headroom(A, areas, [groups[g] for g in can], r.chosen, can)
+            assert h["share"] is None or h["share"] >= 0.4 - 1e-6, (trial, k)

@@ -285,7 +285,7 @@ def cmd_plan(args) -> int:
     # the options first: a wrong one is refused before any work
     from vpp.planning.plan import OPTION_MINIMA, check_options
 
-    check_options({k: getattr(args, k) for k in (*OPTION_MINIMA, "scale", "robust_margin")},
+    check_options({k: getattr(args, k) for k in (*OPTION_MINIMA, "scale", "robust_margin", "min_headroom")},
                   name=lambda k: "--" + k.replace("_", "-"), error=ConfigError)
     if not (np.all(np.isfinite(args.part_in_base or [0.0])) and math.isfinite(args.part_yaw)):
         raise VppErrorArg(f"--part-in-base and --part-yaw must be finite numbers, got "
@@ -337,6 +337,7 @@ def cmd_plan(args) -> int:
         cache_dir = args.cache or default_cache_dir()
     options = dict(coverage=args.coverage, max_poses=args.max_poses, seed=args.seed,
                    redundancy=args.redundancy, terms=terms, robust=args.robust, shortlist=args.shortlist,
+                   margin=not args.no_margin, min_headroom=args.min_headroom,
                    exposures_per_pose=args.exposures_per_pose, robust_margin=args.robust_margin,
                    holdout=args.holdout if args.robust else 0, cache_dir=cache_dir,
                    refine=args.refine, time_limit_s=args.time_limit, scale=args.scale,
@@ -711,6 +712,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--redundancy", type=int, default=1, metavar="K",
                    help="each counted ROI triangle must be covered by K chosen poses (or by every "
                         "candidate that covers it): a margin against what the model misses (default 1)")
+    p.add_argument("--no-margin", action="store_true",
+                   help="keep the set cover's own plan: by default, of the plans with the fewest poses, the one "
+                        "whose weakest face keeps the most headroom above its requirement")
+    p.add_argument("--min-headroom", type=float, default=0.0, metavar="H",
+                   help="each face also seen on its requirement plus this share of its headroom (what every "
+                        "candidate sees above the requirement), e.g. 0.3: more poses, fewer short faces when "
+                        "the scans fall short of the model (default 0)")
     p.add_argument("--robust", type=int, default=0, metavar="K",
                    help="also meet every requirement under K what-if setups of the part, room and optics "
                         "(full-physics scans of the short-listed views; slower; default 0: off)")

@@ -213,7 +213,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
          shortlist: int = 24, exposures_per_pose: int = 1, cache_dir=None, robust_margin: float = 0.0,
          holdout: int = 0, leave_one_out: bool = True, workers: int = 1, candidate_roi=None,
          learned_objective: str = "threshold", learned_union: str = "independent",
-         learned_setups: int | None = None) -> Plan:
+         learned_setups: int | None = None, margin: bool = True, min_headroom: float = 0.0) -> Plan:
     """Plan the scans of ``roi`` on ``part`` (see the module docstring). ``cache_dir``: keep the
     what-if scans of ``robust`` there and reuse them (:class:`vpp.planning.whatif.WhatIfCache`).
     ``robust_margin``: under ``robust``, each what-if setup must give each face its requirement
@@ -236,7 +236,15 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     ``"setups"`` each face's coverage in each of ``learned_setups`` (default
     :data:`vpp.planning.expected.SETUPS`) setups sampled from the model's calibrated probabilities
     and the setup spread its checkpoint carries (``meta["setup_spread"]``, fitted by
-    ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one."""
+    ``vpp calibrate``; module :mod:`vpp.planning.expected`): the requirement must hold in every one.
+    ``margin``: of the plans of the size the set cover finds, the one whose weakest face keeps the
+    most headroom above its requirement (:func:`vpp.planning.setcover._margin_swaps`); False: the
+    set cover's own plan, then the cheapest exposures. ``min_headroom`` H in [0, 1): each face
+    must also be seen (by one pose or more) on its requirement plus H of its headroom, r + H ·
+    (what every candidate sees − r), beside its requirement at ``redundancy``: the fewest poses
+    that leave every face that much to spare (measured: faces planned at under 0.26 of their
+    headroom fell short on the reality twin in 8 of 16 cases, above 0.3 in none of 17 small
+    ones; benchmarks/RESULTS.md, session 29)."""
     from vpp.planning.expected import (PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, pose_key, sampled_mask,
                                        setup_instance)
     from vpp.planning.setcover import _objective_weights, compress, group_coverage, most_blocks, scan_order, solve
@@ -366,8 +374,16 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                 cost_opt = None
         # one CSC copy that every solver below reads as it is (setcover._check converts anything else)
         A_opt = sparse.csc_matrix(A_opt, dtype=bool) if sparse.issparse(A_opt) else A_opt
-        res = solve(A_opt, areas_opt, groups_opt, cost=cost_opt, positions=positions[[m[0] for m in members]],
-                    time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive)
+        A_solve, areas_solve, groups_solve, need = headroom_instance(A_opt, areas_opt, groups_opt, min_headroom,
+                                                                     redundancy)
+        if min_headroom > 0:
+            say(f"set cover: every face also seen on its requirement plus {min_headroom:.0%} of its headroom")
+        res = solve(A_solve, areas_solve, groups_solve, cost=cost_opt, positions=positions[[m[0] for m in members]],
+                    time_limit=time_limit_s, redundancy=redundancy, search=search, exclusive=exclusive,
+                    margin=margin, need=need)
+        if len(groups_solve) > len(groups_opt):
+            res = replace(res, unmet=[g for g in res.unmet if g < len(groups_opt)],
+                          coverage=res.coverage[:len(groups_opt)])
         chosen = list(res.chosen)
         blocks = len(groups_opt) // max(1, len(groups))      # setups (sampled or what-if) in the cover
         tradeoff = None
@@ -491,6 +507,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
                                                   groups, robust, int(holdout), seed, scale, cache_dir, redundancy, say,
                                                   workers)
             solver["robust"] = robust_info
+        solver["headroom"] = plan_headroom(A_opt, areas_opt, groups_opt, chosen, [group_faces[i % len(groups)]
+                                                                                 for i in range(len(groups_opt))])
+        solver["headroom"]["tie_break"] = bool(margin)
+        solver["headroom"]["min_headroom"] = float(min_headroom)
         chosen = [i for j in chosen for i in members[j]]
         achievable = {group_faces[g]: float(best[g]) for g in range(len(groups))}
     else:
@@ -663,6 +683,48 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     return Plan(poses, specs, coverage, solver, dict(inputs or {}, seed=seed, **made_with), covered, len(cands))
 
 
+def headroom_instance(A, areas, groups, min_headroom: float, redundancy: int):
+    """The set cover that also asks each group to be seen (once or more) on its requirement plus
+    ``min_headroom`` of its headroom (:func:`plan_headroom`): ``(A, areas, groups, need)`` for
+    :func:`vpp.planning.setcover.solve`. Under redundancy 1 the requirements are raised; under
+    k > 1 the columns are repeated, the first copy needing min(k, its candidates) poses and the
+    second, with the raised requirements, one (``need``). 0: the instance as it is, need None."""
+    from vpp.planning.setcover import group_coverage
+
+    if not min_headroom:
+        return A, areas, groups, None
+    reach = group_coverage(A, areas, groups, range(A.shape[0]))
+    raised = [(idx, r + min_headroom * (m - r) if m > r + 1e-9 else r) for (idx, r), m in zip(groups, reach)]
+    if redundancy <= 1:
+        return A, areas, [(idx, max(r, q)) for (idx, r), (_, q) in zip(groups, raised)], None
+    A = sparse.csc_matrix(A, dtype=bool)
+    n = A.shape[1]
+    need = np.concatenate([np.minimum(int(redundancy), np.diff(A.indptr)), np.ones(n, np.int64)])
+    return (sparse.hstack([A, A], format="csc"), np.concatenate([areas, areas]),
+            list(groups) + [(np.asarray(idx, np.int64) + n, q) for idx, q in raised], need)
+
+
+def plan_headroom(A, areas, groups, chosen, faces) -> dict:
+    """What a plan leaves to spare, per face: the share of its headroom (the area the chosen rows
+    cover at all, less the requirement, over what every row together covers less the
+    requirement; :func:`vpp.planning.setcover.headroom`), the least over a face's groups (the
+    setups' blocks repeat each face). ``{"weakest_face", "share", "faces": {face: share}}``;
+    a face without headroom (its requirement is all it can get) counts 1."""
+    from vpp.planning.setcover import group_coverage
+
+    have = group_coverage(A, areas, groups, chosen)
+    reach = group_coverage(A, areas, groups, range(A.shape[0]))
+    req = np.array([r for _, r in groups], float)
+    room = reach - req
+    share = np.where(room > 1e-9, (have - req) / np.where(room > 1e-9, room, 1.0), 1.0)
+    per: dict[int, float] = {}
+    for f, h in zip(faces, share):
+        per[int(f)] = min(per.get(int(f), 1.0), float(h))
+    weakest = min(per, key=per.get) if per else None
+    return {"weakest_face": weakest, "share": per.get(weakest, 1.0) if per else None,
+            "faces": {str(f): h for f, h in sorted(per.items())}}
+
+
 def percent_pair(value: float, required: float) -> tuple[str, str]:
     """``value`` and ``required`` as percentages, with a decimal (or more) where whole ones would
     print the same for a value short of the requirement ("4.6%", "5%", not "5%", "5%")."""
@@ -682,7 +744,7 @@ OPTION_MINIMA = {"max_poses": 1, "redundancy": 1, "exposures_per_pose": 1, "work
 def check_options(values: dict, name: Callable[[str], str] = str, error: type = ValueError) -> None:
     """Refuse the plan options in ``values`` that no plan can use, before any work: each whole
     number of :data:`OPTION_MINIMA` at least its minimum, ``scale`` in (0, 1],
-    ``robust_margin`` in [0, 1). ``name`` spells an option in the message (the command: its
+    ``robust_margin`` and ``min_headroom`` in [0, 1). ``name`` spells an option in the message (the command: its
     flag); ``error`` is raised (TypeError for a value that is not a number)."""
     from numbers import Integral, Real
 
@@ -695,7 +757,8 @@ def check_options(values: dict, name: Callable[[str], str] = str, error: type = 
         if v < low:
             raise error(f"{name(key)} must be ≥ {low}, got {v}")
     for key, ok, what in (("scale", lambda x: 0 < x <= 1, "in (0, 1]"),
-                          ("robust_margin", lambda x: 0 <= x < 1, "in [0, 1)")):
+                          ("robust_margin", lambda x: 0 <= x < 1, "in [0, 1)"),
+                          ("min_headroom", lambda x: 0 <= x < 1, "in [0, 1)")):
         v = values.get(key)
         if v is None:
             continue

@@ -237,6 +237,12 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
     cut_line = (f" (of the set cover's {cut['optimum_robot_poses']}-pose plan, cut to the {cut['max_poses']} "
                 "poses that meet the most requirements by --max-poses)" if cut else "")
     warn_line = "".join(f"<p><b>Warning:</b> {e(w)}</p>\n" for w in solver.get("warnings", []))
+    room = solver.get("headroom") or {}
+    if room.get("weakest_face") is not None:
+        warn_line = (f"<p>Headroom: the weakest face, {room['weakest_face']}, has {_num(room['share'], '.0%')} of "
+                     "the coverage it could have above its requirement (what the planned poses see, over what "
+                     "every candidate sees); thin headroom is where a scan that falls short of the model "
+                     "fails the spec.</p>\n") + warn_line
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>

@@ -239,9 +239,10 @@ def _row_counts(M: sp.spmatrix, chosen) -> np.ndarray:
     return np.asarray(M[np.asarray(chosen, np.int64), :].sum(axis=0)).ravel().astype(np.int64)
 
 
-def group_coverage(A, areas, groups, chosen, redundancy: int = 1) -> np.ndarray:
+def group_coverage(A, areas, groups, chosen, redundancy: int = 1, need=None) -> np.ndarray:
     """(n_groups,) fraction of each group's face area covered by the union of ``chosen`` poses
-    (with ``redundancy`` k: by k of them, or by all candidates that cover the triangle).
+    (with ``redundancy`` k: by k of them, or by all candidates that cover the triangle; ``need``:
+    (n_triangles,) the poses each triangle needs instead, as :func:`solve` takes it).
 
     A face of zero area counts as fully covered.
     """
@@ -250,7 +251,8 @@ def group_coverage(A, areas, groups, chosen, redundancy: int = 1) -> np.ndarray:
     covered = np.zeros(A.shape[1], bool)
     if chosen.size:
         count = _row_counts(A, chosen)
-        need = np.minimum(int(redundancy), np.diff(A.indptr))
+        need = (np.minimum(int(redundancy), np.diff(A.indptr)) if need is None
+                else np.asarray(need, np.int64))
         covered = (count >= need) & (count > 0)
     out = np.ones(len(groups))
     for g, (idx, _) in enumerate(groups):
@@ -540,7 +542,7 @@ def _distinct_rows(B: sp.csr_matrix, cand: np.ndarray, c_x: np.ndarray, copies: 
 
 def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
           merge: bool = True, mip_rel_gap: float = 1e-4, redundancy: int = 1, use_core: bool = True,
-          search=None, exclusive=None, need=None) -> CoverResult:
+          search=None, exclusive=None, need=None, margin: bool = False) -> CoverResult:
     """The fewest candidates meeting every satisfiable group's required coverage.
 
     Args:
@@ -569,10 +571,14 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             ``feasible`` False.
         need: optional (n_triangles,) int, the poses each triangle needs when these candidates
             are part of a larger problem's (the core): see :func:`_reduce`.
+        margin: among plans of the size found, the one whose weakest face keeps the most of its
+            headroom above its requirement (:func:`_margin_swaps`), before the cost; the size,
+            the bound and the status are unchanged.
     """
     t0 = time.perf_counter()
     A, areas, groups, cost = _check(A, areas, groups, cost)
-    model = _reduce(A, areas, groups, merge, redundancy, need)
+    need_t = None if need is None else np.asarray(need, np.int64)
+    model = _reduce(A, areas, groups, merge, redundancy, need_t)
     n_c = A.shape[0]
     c_x = _objective_weights(cost, n_c)
     labels = None
@@ -582,12 +588,16 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
             raise ValueError(f"set cover: exclusive must have shape ({n_c},), got {labels.shape}")
 
     def finish(chosen, status, bound):
-        chosen = sorted(int(j) for j in chosen)
+        chosen = [int(j) for j in chosen]
+        if margin and chosen and _feasible(model, _covered_by(model, chosen)):
+            chosen = _margin_swaps(model, chosen, c_x, labels,
+                                   budget_s=max(1.0, MARGIN_TIME_SHARE * time_limit))
+        chosen = sorted(chosen)
         obj = float(c_x[chosen].sum())
         gap = 0.0 if status in ("optimal", "empty") or obj == 0 else max(0.0, (obj - bound) / obj)
         if positions is not None:
             chosen = scan_order(chosen, positions)
-        cov = group_coverage(A, areas, groups, chosen, redundancy)
+        cov = group_coverage(A, areas, groups, chosen, redundancy, need_t)
         feasible = _feasible(model, _covered_by(model, chosen))
         return CoverResult(chosen, status, obj, float(bound), gap, time.perf_counter() - t0,
                            greedy_len, feasible, model.unmet, cov, model.B.shape[1])
@@ -598,9 +608,11 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
         if search.shape != (n_c,):
             raise ValueError(f"set cover: search must have shape ({n_c},), got {search.shape}")
         idx = np.flatnonzero(search)
-        sub = solve(A[idx], areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
+        A_s = A[idx]
+        sub = solve(A_s, areas, groups, cost=None if cost is None else cost[idx], time_limit=time_limit,
                     merge=merge, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=use_core,
-                    exclusive=None if labels is None else labels[idx])
+                    exclusive=None if labels is None else labels[idx], margin=margin,
+                    need=None if need_t is None else np.minimum(need_t, np.diff(A_s.indptr)))
         greedy_len = sub.greedy_size
         return finish(_cheaper_swaps(model, [int(idx[j]) for j in sub.chosen], c_x, labels), sub.status, sub.bound)
     if not model.active.any():
@@ -625,18 +637,22 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
     if best_ok and len(best) > 2 and model.B.shape[1] > DESTROY_MIN_ELEMENTS:
         # re-choosing a few poses in the context of the others, which the greedy cannot: its
         # plan is the incumbent of the exact searches below, and their cut is one pose under it
-        found, _ = _destroy_repair(model, best, cost, labels, DESTROY_TIME_SHARE * time_limit, lower=area_bound)
+        found, _ = _destroy_repair(model, best, cost, labels, DESTROY_TIME_SHARE * time_limit, lower=area_bound,
+                                   margin=margin)
         if len(found) < len(best):
             found = _two_for_one(model, found, labels)
-            best = _cheaper_swaps(model, found, c_x, labels)
+            best = found if margin else _cheaper_swaps(model, found, c_x, labels)
             if len(best) <= area_bound:
                 return finish(best, "optimal", area_bound)
+        elif margin and _margin_key(model, found) > _margin_key(model, best):
+            best = found
     core = sorted(runners_up | set(greedy) | set(best))
     if use_core and model.B.shape[1] > CORE_FIRST_ELEMENTS and len(core) < n_c:
         chosen, core_status = _solve_core(A, areas, groups, model, np.asarray(core, np.int64), c_x,
                                           max(0.1, time_limit - (time.perf_counter() - t0)), mip_rel_gap, redundancy,
-                                          labels)
-        if chosen is not None and (not best_ok or len(chosen) <= len(best)):
+                                          labels, need_t)
+        if chosen is not None and (not best_ok or len(chosen) < len(best) or (
+                len(chosen) == len(best) and (not margin or _margin_key(model, chosen) >= _margin_key(model, best)))):
             best, best_status, best_ok = chosen, core_status, True
         if best_ok and len(best) <= area_bound:
             return finish(best, "optimal", area_bound)
@@ -787,7 +803,8 @@ def _smallest_pair(model: _Model, pool: np.ndarray, labels: np.ndarray | None, s
 
 
 def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarray, time_limit: float,
-                mip_rel_gap: float, redundancy: int, labels: np.ndarray | None = None) -> tuple[list[int] | None, str]:
+                mip_rel_gap: float, redundancy: int, labels: np.ndarray | None = None,
+                need_t: np.ndarray | None = None) -> tuple[list[int] | None, str]:
     """The exact ILP restricted to the ``core`` candidates, its elements merged by their coverage
     over the core alone: (chosen, status) with chosen feasible for the whole problem (None if
     not, which would be a numerical slip) and status "core_optimal" when HiGHS proves it optimal
@@ -796,7 +813,8 @@ def _solve_core(A, areas, groups, model: _Model, core: np.ndarray, c_x: np.ndarr
     # core's own count of its candidates would ask less of one the core covers once, and the
     # core's plan would fail the whole problem and be thrown away (the flange's simulated plan
     # with inter-reflection at redundancy 2 kept its greedy plan so)
-    need = np.minimum(int(redundancy), np.diff(A.indptr)) if redundancy > 1 else None
+    need = (np.asarray(need_t, np.int64) if need_t is not None
+            else np.minimum(int(redundancy), np.diff(A.indptr)) if redundancy > 1 else None)
     sub = solve(A[core], areas, groups, cost=None if np.ptp(c_x) == 0 else c_x[core] - 1.0,
                 time_limit=time_limit, mip_rel_gap=mip_rel_gap, redundancy=redundancy, use_core=False,
                 exclusive=None if labels is None else labels[core], need=need)
@@ -870,7 +888,7 @@ DESTROY_MIN_ELEMENTS = 5_000
 
 def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, labels: np.ndarray | None,
                     budget_s: float, seed: int = 0, rounds: int = DESTROY_ROUNDS,
-                    lower: float = 0.0) -> tuple[list[int], int]:
+                    lower: float = 0.0, margin: bool = False) -> tuple[list[int], int]:
     """Iterated greedy below a feasible plan, as large set-covering heuristics do (Jacobs and
     Brusco's local search, 1995; "destroy and repair"): each round takes 2 or 3 poses out of the
     current plan at random and lets the greedy complete what is left (:func:`_greedy` from it,
@@ -883,13 +901,17 @@ def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, lab
 
     Seeded (``seed``): the same instance gives the same plan. Stops after ``rounds`` rounds,
     :data:`DESTROY_PATIENCE` rounds without a smaller plan, ``budget_s`` seconds, or at a plan of
-    ``lower`` poses (a lower bound: nothing smaller exists). Returns (the best plan, the rounds
+    ``lower`` poses (a lower bound: nothing smaller exists). ``margin``: of the plans of the best
+    size met on the walk, the one with the most :func:`headroom` (its weakest face, then their
+    sum); it then also walks on at a plan of ``lower`` poses. Returns (the best plan, the rounds
     run)."""
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     current, best = list(best), list(best)
+    best_h = _margin_key(model, best) if margin else None
     done = since = 0
-    while done < rounds and time.perf_counter() - t0 < budget_s and len(current) >= 2 and len(best) > lower:
+    while (done < rounds and time.perf_counter() - t0 < budget_s and len(current) >= 2
+           and (len(best) > lower or margin)):
         done += 1
         d = min(int(rng.choice(DESTROY_POSES)), len(current) - 1)
         out = set(int(k) for k in rng.choice(len(current), size=d, replace=False))
@@ -899,6 +921,11 @@ def _destroy_repair(model: _Model, best: list[int], cost: np.ndarray | None, lab
             continue                                        # (the greedy stalled under `labels`)
         if len(plan) < len(best):
             best, since = list(plan), done
+            best_h = _margin_key(model, best) if margin else None
+        elif margin and len(plan) == len(best):
+            h = _margin_key(model, plan)
+            if h > best_h:
+                best, best_h = list(plan), h
         if done - since >= DESTROY_PATIENCE:
             break
         if len(plan) <= len(current):
@@ -935,6 +962,108 @@ def _cheaper_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np
             if _feasible(model, c2 >= model.need):
                 chosen = rest + [int(alt)]
                 break
+    return chosen
+
+
+def headroom(model: _Model, chosen) -> np.ndarray:
+    """(n_active,) the share of each active group's headroom that a plan's poses use: (the area
+    they cover, once or more, − the requirement) / (what every candidate together covers − the
+    requirement), 1 where the group has no headroom (its requirement is all it can get). The
+    plan's margin is the smallest (:func:`_margin_swaps`). Measured on what the poses see at all,
+    not on what they see k times under redundancy k: a plan of the fewest poses meets its faces
+    k times with next to nothing to spare (the cylinder's r2 plans: 0.1–3 % of the headroom), so
+    that count cannot tell its plans apart, while the area seen once can."""
+    act = np.flatnonzero(model.active)
+    have = model.W[act] @ (_count(model, chosen) > 0).astype(float)
+    return _headroom_share(have, model.required[act], np.asarray(model.W[act].sum(axis=1)).ravel())
+
+
+def _margin_key(model: _Model, chosen) -> tuple[float, float]:
+    """A plan's margin, to compare plans of one size: its weakest face's :func:`headroom`, then
+    the sum over its faces (rounded, so that float noise does not order equal plans)."""
+    h = headroom(model, chosen)
+    return (round(float(h.min(initial=1.0)), 9), round(float(h.sum()), 9))
+
+
+def _headroom_share(have: np.ndarray, req: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    room = reach - req
+    ok = room > 1e-9 * np.maximum(reach, 1.0)
+    return np.where(ok, (have - req) / np.where(ok, room, 1.0), 1.0)
+
+
+#: Improving swaps that :func:`_margin_swaps` makes at most, and its share of the time limit.
+MARGIN_SWAPS = 40
+MARGIN_TIME_SHARE = 0.1
+
+
+def _margin_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np.ndarray | None = None,
+                  budget_s: float = 30.0) -> list[int]:
+    """The margin tie-break: among plans of the same size, the one whose weakest face has the most
+    headroom (:func:`headroom`). Swaps one chosen pose for one other candidate while that raises the plan's margin,
+    lexicographically (the smallest :func:`headroom` share over the active groups, then their
+    sum, then the lower cost), every requirement still met: best improvement first, at most
+    :data:`MARGIN_SWAPS` swaps or ``budget_s`` seconds.
+
+    Why: plans of one size that meet the same model every triangle twice were first time right
+    on the reality twin in 4 and 8 of 10 draws (the cylinder, benchmarks/RESULTS.md session 28),
+    and the better one had more of each face's predicted coverage above its requirement; the set
+    cover alone cannot tell them apart. The headroom is measured against what every candidate
+    together gives the face, so a face required at 80 % that no pose set covers beyond 90 %
+    counts as far from its limit as a 5 % one covered at 40 % of a reachable 80 %. Under
+    ``labels`` (one exposure set per robot pose) a swap never takes a second set of a remaining
+    pose's; a pose's larger exposure set is a swap like any other, and wins where it adds
+    headroom (exposures cost seconds, a short face a re-scan)."""
+    chosen = list(chosen)
+    act = np.flatnonzero(model.active)
+    if not chosen or not act.size:
+        return chosen
+    t0 = time.perf_counter()
+    B = model.B.tocsr()
+    Bf = B.astype(float)
+    W = model.W[act]
+    WT = W.T.tocsr()
+    req = model.required[act]
+    reach = np.asarray(W.sum(axis=1)).ravel()
+
+    def key(h, cost):
+        return (round(float(h.min()), 9), round(float(h.sum()), 9), -round(float(cost), 12))
+
+    best_key = key(headroom(model, chosen), c_x[chosen].sum())
+    for _ in range(MARGIN_SWAPS):
+        if time.perf_counter() - t0 > budget_s:
+            break
+        move = None
+        for a, j in enumerate(chosen):
+            rest = chosen[:a] + chosen[a + 1:]
+            count = _count(model, rest)
+            have = W @ (count >= model.need).astype(float)
+            short = (count == model.need - 1).astype(float)             # one pose short
+            gain = np.asarray((Bf @ (WT.multiply(short[:, None]))).todense())  # (n_c, n_active)
+            ok = np.all(have[None, :] + gain >= req[None, :] - 1e-9, axis=1)
+            if np.all(model.need == 1):                     # the area seen at all is the same
+                seen = have[None, :] + gain
+            else:
+                unseen = (count == 0).astype(float)
+                seen = W @ (count > 0).astype(float) + np.asarray((Bf @ (WT.multiply(unseen[:, None]))).todense())
+            h = _headroom_share(seen, req[None, :], reach[None, :])
+            ok[rest] = False
+            ok[j] = False
+            if labels is not None:
+                taken = _taken(labels, rest)
+                if taken:
+                    ok &= ~np.isin(labels, list(taken))
+            lo = np.where(ok, h.min(axis=1), -np.inf)
+            # the few best by the weakest face, then the full key among them
+            for alt in np.argsort(-lo, kind="stable")[:8]:
+                if not ok[alt]:
+                    break
+                k_alt = key(h[alt], c_x[rest].sum() + c_x[alt])
+                if k_alt > best_key and (move is None or k_alt > move[0]):
+                    move = (k_alt, a, int(alt))
+        if move is None:
+            break
+        best_key, a, alt = move
+        chosen = chosen[:a] + [alt] + chosen[a + 1:]
     return chosen
 
 
