@@ -356,6 +356,7 @@ def test_a_face_short_of_its_requirement_still_gets_what_the_candidates_can_give
     normal) acquire a tenth of it under the simulated model: its spec is unreachable, yet the plan
     covers at least BEST_EFFORT of what all candidates together give it instead of leaving it
     out (an empty plan)."""
+    from vpp.planning.candidates import generate_candidates
     from vpp.planning.matrix import coverage_matrix
     from vpp.planning.plan import BEST_EFFORT
 
