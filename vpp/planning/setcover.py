@@ -46,6 +46,15 @@ Candidates whose coverage rows repeat another's are dropped from the ILP
 (all but the cheapest, or the k cheapest under redundancy k). The best plan found is returned,
 with a lower bound (HiGHS's dual bound or the area bound, whichever is higher) and the gap.
 
+**Margin** (``margin``). Plans of the fewest poses are many, and the set cover alone cannot tell
+them apart; on the reality twin they differ (the cylinder's two 5-pose plans: first time right in
+4 and in 8 of 10 draws). With ``margin`` the plan returned is, among those of its size met, the one
+whose weakest face keeps the most of its :func:`headroom` (what the poses see at all above the
+requirement, over what every candidate sees above it): the destroy-and-repair walk keeps the best
+of the equal plans it meets, and :func:`_margin_swaps` swaps single poses while the margin rises.
+A floor on the headroom (``vpp plan --min-headroom``) is a constraint instead, at the price of
+poses: :func:`vpp.planning.plan.headroom_instance`.
+
 **Core.** On models of more than :data:`CORE_FIRST_ELEMENTS` merged elements the ILP is first
 solved on a *core* of the candidates, as large set-covering codes do: the greedy solution and the
 :data:`CORE_PER_STEP` best-scoring candidates of each greedy step. Restricted to the core, the
