@@ -623,7 +623,9 @@ def solve(A, areas, groups, cost=None, positions=None, time_limit: float = 60.0,
                     exclusive=None if labels is None else labels[idx], margin=margin,
                     need=None if need_t is None else np.minimum(need_t, np.diff(A_s.indptr)))
         greedy_len = sub.greedy_size
-        return finish(_cheaper_swaps(model, [int(idx[j]) for j in sub.chosen], c_x, labels), sub.status, sub.bound)
+        chosen = [int(idx[j]) for j in sub.chosen]
+        # (the sub-problem's plan has the margin already; the cheapest swaps would spend it)
+        return finish(chosen if margin else _cheaper_swaps(model, chosen, c_x, labels), sub.status, sub.bound)
     if not model.active.any():
         greedy_len = 0
         return finish([], "empty", 0.0)
