@@ -242,9 +242,10 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
     set cover's own plan, then the cheapest exposures. ``min_headroom`` H in [0, 1): each face
     must also be seen (by one pose or more) on its requirement plus H of its headroom, r + H ·
     (what every candidate sees − r), beside its requirement at ``redundancy``: the fewest poses
-    that leave every face that much to spare (measured on the reality twin: the small faces that
-    fell short had been planned at under 0.26 of their headroom; benchmarks/RESULTS.md, session
-    29)."""
+    that leave every face that much to spare (measured on the reality twin: the flange's short
+    faces were its faces of least headroom, and 0.3 made its plan first time right in 10 of 10;
+    the cylinder's faces are lost whole under some materials whatever their headroom, and 0.3
+    took 7 poses for 6 of 10; benchmarks/RESULTS.md, session 29)."""
     from vpp.planning.expected import (PER_FACE, SETUP_PER_FACE, SETUPS, UNIONS, instance, pose_key, sampled_mask,
                                        setup_instance)
     from vpp.planning.setcover import _objective_weights, compress, group_coverage, most_blocks, scan_order, solve
