@@ -12,7 +12,9 @@ Runs ``vpp plan`` with the arguments after ``--`` up to its set cover (the cover
 exposure sets, the searched rows: exactly the instance the planner solves), then solves that
 instance with this tree's :func:`vpp.planning.setcover.solve` and with the ``--baseline`` module's
 (another commit's setcover.py, loaded on its own), one after the other, each with the planner's
-time limit. Prints and writes (``--out``, JSON) each one's poses, status, bound and seconds.
+time limit, and, when the planner asks for the margin tie-break (its default), this tree without
+it too. Prints and writes (``--out``, JSON) each one's poses, status, bound, weakest headroom
+(:func:`vpp.planning.setcover.headroom`) and seconds.
 """
 
 from __future__ import annotations
@@ -80,18 +82,31 @@ def main() -> None:
     A, areas, groups, kw = capture(plan_args)
     print(f"instance: {A.shape[0]} rows × {A.shape[1]} columns, {len(groups)} groups, "
           f"redundancy {kw.get('redundancy', 1)}, time limit {kw.get('time_limit', 60):.0f} s", flush=True)
-    solvers = [("this tree", S.solve)]
+    solvers = [("this tree", S.solve, kw)]
+    if kw.get("margin"):
+        # the margin tie-break's effect in the same run: this tree without it
+        solvers.append(("this tree, --no-margin", S.solve, dict(kw, margin=False)))
     if args.baseline:
-        solvers.append((f"baseline {args.baseline}", load_module(args.baseline, "setcover_baseline").solve))
+        # an older solver knows neither the margin nor a per-triangle need
+        old = {k: v for k, v in kw.items() if k not in ("margin", "need")}
+        solvers.append((f"baseline {args.baseline}", load_module(args.baseline, "setcover_baseline").solve, old))
     results = {"plan_args": plan_args, "rows": int(A.shape[0]), "columns": int(A.shape[1]), "solvers": {}}
-    for name, solve in solvers:
+    # each plan's weakest headroom (vpp.planning.setcover.headroom): the share of what every row
+    # sees of a group above its requirement that the plan's rows see, the least over the groups
+    reach = S.group_coverage(A, areas, groups, range(A.shape[0]))
+    req = [r for _, r in groups]
+    for name, solve, options in solvers:
         t = time.perf_counter()
-        r = solve(A, areas, groups, **kw)
+        r = solve(A, areas, groups, **options)
         s = time.perf_counter() - t
+        seen = S.group_coverage(A, areas, groups, r.chosen)
+        shares = [(h - q) / (m - q) for h, m, q in zip(seen, reach, req) if m - q > 1e-9]
+        weakest = min(shares, default=1.0)
         results["solvers"][name] = {"poses": len(r.chosen), "status": r.status, "bound": r.bound, "gap": r.gap,
-                                    "greedy": r.greedy_size, "feasible": bool(r.feasible), "seconds": s}
+                                    "greedy": r.greedy_size, "feasible": bool(r.feasible), "seconds": s,
+                                    "weakest_headroom": weakest}
         print(f"{name}: {len(r.chosen)} poses ({r.status}, bound {r.bound:.0f}, gap {r.gap:.2f}; greedy "
-              f"{r.greedy_size}), {s:.1f} s", flush=True)
+              f"{r.greedy_size}), weakest headroom {weakest:.3f}, {s:.1f} s", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
