@@ -91,17 +91,13 @@ def main() -> None:
         old = {k: v for k, v in kw.items() if k not in ("margin", "need")}
         solvers.append((f"baseline {args.baseline}", load_module(args.baseline, "setcover_baseline").solve, old))
     results = {"plan_args": plan_args, "rows": int(A.shape[0]), "columns": int(A.shape[1]), "solvers": {}}
-    # each plan's weakest headroom (vpp.planning.setcover.headroom): the share of what every row
-    # sees of a group above its requirement that the plan's rows see, the least over the groups
-    reach = S.group_coverage(A, areas, groups, range(A.shape[0]))
-    req = [r for _, r in groups]
     for name, solve, options in solvers:
         t = time.perf_counter()
         r = solve(A, areas, groups, **options)
         s = time.perf_counter() - t
-        seen = S.group_coverage(A, areas, groups, r.chosen)
-        shares = [(h - q) / (m - q) for h, m, q in zip(seen, reach, req) if m - q > 1e-9]
-        weakest = min(shares, default=1.0)
+        # the plan's weakest headroom: the least share over the groups of what every row sees of
+        # a group above its requirement that the plan's rows see
+        weakest = float(S.group_headroom(A, areas, groups, r.chosen).min(initial=1.0))
         results["solvers"][name] = {"poses": len(r.chosen), "status": r.status, "bound": r.bound, "gap": r.gap,
                                     "greedy": r.greedy_size, "feasible": bool(r.feasible), "seconds": s,
                                     "weakest_headroom": weakest}

@@ -711,13 +711,9 @@ def plan_headroom(A, areas, groups, chosen, faces) -> dict:
     requirement; :func:`vpp.planning.setcover.headroom`), the least over a face's groups (the
     setups' blocks repeat each face). ``{"weakest_face", "share", "faces": {face: share}}``;
     a face without headroom (its requirement is all it can get) counts 1."""
-    from vpp.planning.setcover import group_coverage
+    from vpp.planning.setcover import group_headroom
 
-    have = group_coverage(A, areas, groups, chosen)
-    reach = group_coverage(A, areas, groups, range(A.shape[0]))
-    req = np.array([r for _, r in groups], float)
-    room = reach - req
-    share = np.where(room > 1e-9, (have - req) / np.where(room > 1e-9, room, 1.0), 1.0)
+    share = group_headroom(A, areas, groups, chosen)
     per: dict[int, float] = {}
     for f, h in zip(faces, share):
         per[int(f)] = min(per.get(int(f), 1.0), float(h))

@@ -989,11 +989,25 @@ def headroom(model: _Model, chosen) -> np.ndarray:
     return _headroom_share(have, model.required[act], np.asarray(model.W[act].sum(axis=1)).ravel())
 
 
-def _margin_key(model: _Model, chosen) -> tuple[float, float]:
-    """A plan's margin, to compare plans of one size: its weakest face's :func:`headroom`, then
-    the sum over its faces (rounded, so that float noise does not order equal plans)."""
-    h = headroom(model, chosen)
+def group_headroom(A, areas, groups, chosen) -> np.ndarray:
+    """(n_groups,) :func:`headroom` on the instance itself rather than its reduced model: each
+    group's share of its headroom that ``chosen`` sees (union coverage against every row's), 1
+    where the group has none."""
+    A, areas, groups, _ = _check(A, areas, groups)
+    have = group_coverage(A, areas, groups, chosen)
+    reach = group_coverage(A, areas, groups, range(A.shape[0]))
+    return _headroom_share(have, np.array([r for _, r in groups], float), reach)
+
+
+def _margin_of(h: np.ndarray) -> tuple[float, float]:
+    """The order of margins between plans of one size: the weakest share of ``h`` (headroom per
+    group), then their sum, rounded so that float noise does not order equal plans."""
     return (round(float(h.min(initial=1.0)), 9), round(float(h.sum()), 9))
+
+
+def _margin_key(model: _Model, chosen) -> tuple[float, float]:
+    """A plan's margin (:func:`_margin_of` of its :func:`headroom`)."""
+    return _margin_of(headroom(model, chosen))
 
 
 def _headroom_share(have: np.ndarray, req: np.ndarray, reach: np.ndarray) -> np.ndarray:
@@ -1036,8 +1050,8 @@ def _margin_swaps(model: _Model, chosen: list[int], c_x: np.ndarray, labels: np.
     req = model.required[act]
     reach = np.asarray(W.sum(axis=1)).ravel()
 
-    def key(h, cost):
-        return (round(float(h.min()), 9), round(float(h.sum()), 9), -round(float(cost), 12))
+    def key(h, cost):                                       # the margin, then the lower cost
+        return _margin_of(h) + (-round(float(cost), 12),)
 
     best_key = key(headroom(model, chosen), c_x[chosen].sum())
     for _ in range(MARGIN_SWAPS):
