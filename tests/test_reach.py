@@ -65,10 +65,11 @@ def test_analytic_branches_reproduce_the_pose(rng):
 
 
 def test_ik_reproduces_random_reachable_targets(robot, rng):
-    from vpp.planning.reach import clear_of_table
+    from vpp.planning.reach import clear_of_table, self_collisions
 
-    # targets of configurations clear of the table: each has at least that branch to answer
-    qs = [q for q in random_q(rng, 200) if clear_of_table(q)][:40]
+    # targets of configurations clear of the table and of themselves: each has at least that
+    # branch to answer
+    qs = [q for q in random_q(rng, 400) if clear_of_table(q) and not self_collisions(q)][:40]
     assert len(qs) == 40
     seeds = random_q(rng, 40)
     for i, (q, seed) in enumerate(zip(qs, seeds)):
@@ -348,10 +349,14 @@ def test_example_part_poses_stay_reachable_with_the_links_checked():
                                               lambda m: None, rejected=rejected)
     assert len(cands) > 100 and len(cands) > 10 * len(out)
     assert sum(rejected.values()) == len({c.view for c in out})
+    assert set(rejected) == {"reach", "table", "self", "part"}
     ob = Obstacle.from_mesh(part.vertices, part.triangles)
     T_part_base = np.linalg.inv(robot.T_base_part)
     for q in list(joints.values())[::10]:
         assert links_clear_of(q, ob, LINK_CLEARANCE_MM, T_obstacle_base=T_part_base)
+    # and clear of itself: no joints of the arm folded into itself or into its scanner
+    from vpp.planning.reach import self_collisions
+    assert not any(self_collisions(q, robot.T_flange_scanner) for q in joints.values())
 
 
 def test_a_part_around_the_shoulder_makes_every_pose_unreachable_because_of_the_links():
@@ -396,3 +401,82 @@ def test_an_open_mesh_has_no_inside():
     assert closed.solid and not tray.solid and top.sum() == 2
     # (the upper arm crosses the box's face x = -250 either way)
     assert "forearm" in colliding_links(np.zeros(6), closed) and colliding_links(np.zeros(6), tray) == ["upper arm"]
+
+
+def test_segment_box_distance_against_dense_sampling_and_closed_forms(rng):
+    """Exact segment–box distances: equal to the least distance over 200 001 points along each of
+    200 random segments (never above it, within the sampling's 0.002 mm), and three closed forms."""
+    from vpp.planning.reach import segment_box_distance
+
+    lo, hi = np.array([-100.0, -35.0, -130.0]), np.array([100.0, 35.0, 10.0])
+    p0, p1 = rng.uniform(-300, 300, (200, 3)), rng.uniform(-300, 300, (200, 3))
+    d = segment_box_distance(p0, p1, lo, hi)
+    t = np.linspace(0.0, 1.0, 200_001)[:, None]
+    dense = np.array([np.linalg.norm((pts := a + t * (b - a)) - np.clip(pts, lo, hi), axis=1).min()
+                      for a, b in zip(p0, p1)])
+    assert np.all(d <= dense + 1e-9) and np.abs(d - dense).max() < 2e-3
+    assert (d == 0).sum() >= 10 and (d > 50).sum() >= 10            # both kinds drawn
+    # parallel to the top face, 7 mm above it and overhanging both ends: 7
+    assert segment_box_distance([-300, 0, 17], [300, 0, 17], lo, hi)[0] == pytest.approx(7.0)
+    # through the box: 0; a point beside a corner: the corner's distance
+    assert segment_box_distance([0, -200, -60], [0, 200, -60], lo, hi)[0] == 0.0
+    assert segment_box_distance([103, 39, 22], [103, 39, 22], lo, hi)[0] == pytest.approx(13.0)
+    # a segment passing a vertical edge diagonally: its closest point lies inside the segment
+    assert segment_box_distance([115, 25, -60], [95, 45, -60], lo, hi)[0] == pytest.approx(2.5 * math.sqrt(2))
+
+
+@pytest.mark.parametrize("q3", np.linspace(2.0, 3.1, 12))
+def test_the_folded_elbow_brings_the_forearm_into_the_shoulder_in_closed_form(q3):
+    """The forearm's capsule (its axis 7 mm along the elbow axis from the arm's plane) and the
+    shoulder housing's (on the shoulder's DH origin, 0–138 mm along that axis) overlap along the
+    axis, so their gap is the in-plane distance from the shoulder to the segment elbow–wrist 1,
+    less both radii (75 + 57 mm): a 2-D closed form from |a2| = 425 and |a3| = 392.2 mm and q3.
+    The pair is a collision exactly where that gap is under the 5 mm clearance."""
+    from vpp.planning.reach import SELF_CLEARANCE_MM, self_collisions, self_gaps
+
+    q = np.array([math.pi, -math.pi / 2, q3, -1.0, -math.pi / 2, 0.0])
+    elbow = np.array([425.0, 0.0])
+    wrist = elbow + 392.2 * np.array([math.cos(q3), math.sin(q3)])
+    d = wrist - elbow
+    t = np.clip(-(elbow @ d) / (d @ d), 0.0, 1.0)
+    gap = np.linalg.norm(elbow + t * d) - 75.0 - 57.0
+    assert self_gaps(q)[("shoulder", "forearm")] == pytest.approx(gap, abs=1e-6)
+    assert ("shoulder / forearm" in self_collisions(q)) == (gap < SELF_CLEARANCE_MM)
+
+
+def test_ik_takes_another_branch_where_the_seed_branch_swings_the_scanner_into_the_arm():
+    """A flange pose whose seed branch puts the scanner's housing 50 mm into the forearm: IK
+    answers another branch of the same pose, clear of itself; a robot whose joint limits admit only
+    the seed's neighbourhood answers not reachable because of that (``why == "self"``, naming the
+    pairs), and one built without the check (``self_clearance_mm=None``) answers the seed."""
+    from vpp.planning.reach import clear_of_table, self_collisions, self_gaps
+
+    q_seed = np.array([2.999, -1.395, 0.823, -1.519, 2.83, -1.287])
+    gaps = self_gaps(q_seed)
+    assert gaps[("scanner", "forearm")] < -40 and gaps[("scanner", "wrist 1")] < -30 and clear_of_table(q_seed)
+    assert self_collisions(q_seed) == ["scanner / forearm", "scanner / wrist 1"]
+    robot = Robot()
+    T = np.linalg.inv(robot.T_base_part) @ fk(q_seed) @ robot.T_flange_scanner
+    r = robot.ik(T, q0=q_seed)
+    assert r.ok and r.position_error_mm <= POSITION_TOL_MM and not self_collisions(r.q)
+    assert np.abs(np.angle(np.exp(1j * (r.q - q_seed)))).max() > 0.3       # another branch
+    near = Robot(limits=np.stack([q_seed - 0.3, q_seed + 0.3], axis=1))
+    r = near.ik(T, q0=q_seed)
+    assert not r.ok and r.why == "self" and r.links == ("scanner / forearm", "scanner / wrist 1")
+    assert r.position_error_mm <= POSITION_TOL_MM
+    ok, q, why = near.reachable([T], reasons=True)
+    assert not ok[0] and why == ["self"]
+    blind = Robot(self_clearance_mm=None)
+    r = blind.ik(T, q0=q_seed)
+    assert r.ok and np.abs(r.q - q_seed).max() < 1e-6
+    # the default mount keeps the housing's back in front of the flange face
+    from vpp.planning.candidates import BODY_MIN
+    assert robot.T_flange_scanner[2, 3] + BODY_MIN[2] > 0
+
+
+def test_the_home_posture_is_clear_of_itself():
+    from vpp.planning.reach import SELF_CLEARANCE_MM, self_gaps
+
+    assert min(self_gaps(Q_HOME).values()) > SELF_CLEARANCE_MM
+    with pytest.raises(ValueError, match="self_clearance_mm"):
+        Robot(self_clearance_mm=-1.0)

@@ -796,8 +796,10 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
     scanned at the scanner's default exposure unless ``candidate_options`` names exposures (see
     the module docstring). ``rejected``: a dict that gets the number of poses (views) the robot
     cannot take by reason: ``"reach"`` (out of reach or joint limits), ``"table"`` (every
-    solution puts a link's capsule into the table), ``"part"`` (every solution clear of the
-    table puts a link into the part)."""
+    solution puts a link's capsule into the table), ``"self"`` (every solution clear of the
+    table folds the arm into itself or swings the scanner into it,
+    :func:`vpp.planning.reach.self_collisions`), ``"part"`` (every solution clear of the table
+    and of itself puts a link into the part)."""
     options = dict(candidate_options or {})
     if coverage == "fov":
         options.setdefault("exposures_us", (float(scanner.sensor.exposure_default_us),))
@@ -814,12 +816,14 @@ def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, rob
     joints = {v: qq for v, qq, o in zip(views, q, ok) if o}
     out_of_reach = [c for c in cands if not reach[c.view]]
     cands = [c for c in cands if reach[c.view]]
-    counts = {w: sum(1 for x in why if x == w) for w in ("reach", "table", "part")}
+    counts = {w: sum(1 for x in why if x == w) for w in ("reach", "table", "self", "part")}
     if rejected is not None:
         rejected.update(counts)
-    say(f"{len(cands)} candidates reachable by the robot"
-        + (f" ({counts['part']} of {len(views)} poses rejected because every solution clear of the table puts "
-           "the arm's links through the part)" if counts["part"] else ""))
+    notes = ([f"{counts['part']} of {len(views)} poses rejected because every solution clear of the table puts "
+              "the arm's links through the part"] if counts["part"] else []) + \
+            ([f"{counts['self']} of {len(views)} because every solution clear of the table folds the arm into "
+              "itself or swings the scanner into it"] if counts["self"] else [])
+    say(f"{len(cands)} candidates reachable by the robot" + (f" ({'; '.join(notes)})" if notes else ""))
     return cands, joints, out_of_reach
 
 

@@ -51,10 +51,12 @@ rejects far targets before any solve. A solution is accepted only where the link
 stay :data:`TABLE_CLEARANCE_MM` above the table (the base's mounting plane, z = 0) and, where the
 robot knows the part (:meth:`Robot.avoiding`; the planner attaches it), where the arm's links stay
 :data:`LINK_CLEARANCE_MM` clear of the part (:func:`links_clear_of`, the capsules of
-:data:`LINKS`); a solution failing either is no solution, and IK tries the other branches. The
-scanner body is checked against the part by the candidates themselves
+:data:`LINKS`), and where the arm is clear of itself and of its scanner's body
+(:func:`self_collisions`, the pairs :data:`SELF_PAIRS`, :data:`SELF_CLEARANCE_MM` apart); a
+solution failing any is no solution, and IK tries the other branches. The scanner body is
+checked against the part by the candidates themselves
 (:func:`vpp.planning.candidates.body_collides`), so the last link (wrist 3) and the scanner are
-not checked here.
+not checked against the part here.
 """
 
 from __future__ import annotations
@@ -199,6 +201,99 @@ def link_segments(q: np.ndarray) -> np.ndarray:
     s, e = UR5E_SHOULDER_OFFSET_MM * z1, UR5E_ELBOW_OFFSET_MM * z1
     return np.array([[P[0], P[0] + s], [P[0] + s, P[1] + s], [P[1] + e, P[1] + s],
                      [P[1] + e, P[2] + e], [P[2] + e, P[3]], [P[3], P[4]]])
+
+
+# --- the arm against itself and its scanner ----------------------------------------------------
+
+#: The UR5e's fixed base housing as a capsule on the base axis, from the mounting plane to the
+#: shoulder (DH origin 1): radius 75 mm, the base's Ø 149 mm footprint (UR5e technical
+#: specifications).
+BASE_RADIUS_MM = 75.0
+
+#: Pairs of the arm's parts that can meet, checked by :func:`self_gaps`: the links of
+#: :data:`LINKS`, ``"base"`` (:data:`BASE_RADIUS_MM`) and ``"scanner"`` (its body box,
+#: :data:`vpp.planning.candidates.BODY_MIN` … ``BODY_MAX`` in the scanner frame). The link pairs
+#: are those cuRobo's UR5e configuration checks (``self_collision_ignore`` in
+#: ``src/curobo/content/configs/robot/ur5e.yml``: the shoulder link against the forearm and the
+#: wrists, the upper arm, elbow housing included, against the wrists), the base against what
+#: swings past it, and the scanner against every part of the arm but wrist 2 and 3, which carry
+#: it (its mount sits on wrist 3, and wrist 2's housing lies in a plane 2.6 mm behind the box's
+#: back whatever the joints: not a pair that can move into each other). Not checked: neighbours,
+#: which touch at their joint by construction, and pairs the joints' geometry keeps apart
+#: (the upper arm and forearm tubes, 131 mm apart along the elbow axis against radii of 119 mm).
+SELF_PAIRS = (("shoulder", "forearm"), ("shoulder", "wrist 1"), ("shoulder", "wrist 2"),
+              ("upper arm", "wrist 1"), ("upper arm", "wrist 2"), ("elbow", "wrist 1"), ("elbow", "wrist 2"),
+              ("base", "elbow"), ("base", "forearm"), ("base", "wrist 1"), ("base", "wrist 2"),
+              ("scanner", "base"), ("scanner", "shoulder"), ("scanner", "upper arm"), ("scanner", "elbow"),
+              ("scanner", "forearm"), ("scanner", "wrist 1"))
+
+#: Two parts of the arm (or the arm and its scanner) must stay this far apart (mm, beyond the
+#: capsules' radii): cuRobo's collision-sphere buffer for the UR5e (0.005 m), the capsules'
+#: radii already being those of its spheres.
+SELF_CLEARANCE_MM = 5.0
+
+
+def segment_box_distance(p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Exact distances (S,) between the segments p0–p1 ((S, 3) each, mm) and the axis-aligned
+    box [lo, hi] ((3,) each); 0 where a segment enters the box.
+
+    The squared distance of the point p0 + t (p1 − p0) to the box is a convex piecewise quadratic
+    in t, whose pieces change where a coordinate crosses one of the box's six planes: between two
+    such crossings the coordinates outside their slab stay the same, the quadratic is theirs, and
+    its minimum on the piece is its stationary point clipped to it. The least of those and of the
+    pieces' ends is the distance."""
+    p0, p1 = np.atleast_2d(np.asarray(p0, float)), np.atleast_2d(np.asarray(p1, float))
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    d = p1 - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.concatenate([(lo - p0) / d, (hi - p0) / d], axis=1)             # (S, 6)
+    cross = np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0)
+    ends = np.sort(np.concatenate([np.zeros((len(d), 1)), np.ones((len(d), 1)), cross], axis=1), axis=1)
+    a, b = ends[:, :-1], ends[:, 1:]                                                # (S, 7) pieces
+    mid = p0[:, None] + ((a + b) / 2)[..., None] * d[:, None]
+    low, high = mid < lo, mid > hi
+    bound = np.where(low, lo, np.where(high, hi, 0.0))
+    out = low | high                                                                # (S, 7, 3)
+    num = -np.sum(out * d[:, None] * (p0[:, None] - bound), axis=-1)
+    den = np.sum(out * d[:, None] ** 2, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stationary = np.where(den > 0, np.clip(num / np.where(den > 0, den, 1.0), a, b), a)
+    t = np.concatenate([ends, stationary], axis=1)
+    pts = p0[:, None] + t[..., None] * d[:, None]
+    return np.linalg.norm(pts - np.clip(pts, lo, hi), axis=-1).min(axis=1)
+
+
+def self_gaps(q: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> dict[tuple[str, str], float]:
+    """The gap (mm: the distance between the two surfaces, negative where they overlap) of each
+    pair of :data:`SELF_PAIRS` in configuration q (6,): capsules by their axes' distance less
+    both radii, the scanner's body box (mounted by ``T_flange_scanner``, default
+    :data:`DEFAULT_T_FLANGE_SCANNER`) by the distance of a capsule's axis to the box less its
+    radius (0 inside, so a capsule entering the box reads −radius at most)."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+
+    q = np.asarray(q, float)
+    seg = {n: s for n, s in zip(LINK_NAMES, link_segments(q))}
+    seg["base"] = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, UR5E_D_MM[0]]])
+    radius = dict(zip(LINK_NAMES, LINK_RADII_MM)) | {"base": BASE_RADIUS_MM}
+    T_fs = DEFAULT_T_FLANGE_SCANNER if T_flange_scanner is None else np.asarray(T_flange_scanner, float)
+    T_sb = _inv(fk(q) @ T_fs)                                   # base frame → scanner frame
+    out = {}
+    for a, b in SELF_PAIRS:
+        if a == "scanner":
+            s = seg[b] @ T_sb[:3, :3].T + T_sb[:3, 3]
+            out[(a, b)] = float(segment_box_distance(s[0], s[1], BODY_MIN, BODY_MAX)[0]) - radius[b]
+        else:
+            out[(a, b)] = float(_segment_segment_distance(seg[a][0], seg[a][1], seg[b][None, 0],
+                                                          seg[b][None, 1])[0]) - radius[a] - radius[b]
+    return out
+
+
+def self_collisions(q: np.ndarray, T_flange_scanner: np.ndarray | None = None,
+                    clearance_mm: float = SELF_CLEARANCE_MM) -> list[str]:
+    """The pairs of :data:`SELF_PAIRS` (``"shoulder / forearm"``, …) of configuration q that
+    come within ``clearance_mm`` of each other (:func:`self_gaps`): the arm folded into itself,
+    or its scanner swung into it."""
+    return [f"{a} / {b}" for (a, b), g in self_gaps(q, T_flange_scanner).items() if g < clearance_mm]
 
 
 def _dot(a, b):
@@ -584,9 +679,17 @@ def part_placement(at=(500.0, 0.0, 0.0), up: str = "+z", yaw_deg: float = 0.0) -
     T = _translation(*at)
     T[:3, :3] = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]]) @ R_up
     return T
+
+#: The adapter plate between the flange face and the scanner housing's back (mm).
+MOUNT_PLATE_MM = 10.0
+
 #: Default scanner mount: scanner axes parallel to the flange's, +z along the flange +z (out of
-#: the flange face), projector centre 80 mm out from the flange face (a bracket plus housing).
-DEFAULT_T_FLANGE_SCANNER = _translation(0.0, 0.0, 80.0)
+#: the flange face), the housing's back (:data:`vpp.planning.candidates.BODY_MIN` z, 130 mm
+#: behind the projector's centre) on a :data:`MOUNT_PLATE_MM` plate on the flange face: the
+#: projector's centre 140 mm out. (Until session 30 it was 80 mm out, which put the housing's
+#: back 50 mm behind the flange face, inside the wrist; :func:`self_collisions` then found the
+#: housing in wrist 1 in half of the planner's joint solutions.)
+DEFAULT_T_FLANGE_SCANNER = _translation(0.0, 0.0, 130.0 + MOUNT_PLATE_MM)
 
 
 @dataclass(frozen=True)
@@ -598,16 +701,19 @@ class IKResult:
             pre-filter rejected the target without solving).
         ok: the target is reachable: within the joint limits, position error ≤ 0.01 mm and
             rotation error ≤ 0.01°, the link capsules :data:`TABLE_CLEARANCE_MM` above the
-            table (:func:`clear_of_table`) and, where the robot knows the part, the links
+            table (:func:`clear_of_table`), the arm clear of itself and its scanner
+            (:func:`self_collisions`) and, where the robot knows the part, the links
             :data:`LINK_CLEARANCE_MM` clear of it (:func:`links_clear_of`).
         position_error_mm, rotation_error_deg: FK(q) against the target flange pose.
         iterations: IPOPT iterations summed over the seeds tried.
         why: None where ok, else why not, from the seeds' solutions: ``"part"`` where one
-            reproduced the pose clear of the table but every such one puts a link into the part
-            (``q`` is then one of them), ``"table"`` where one reproduced the pose but every such
-            one puts a link (its capsule) into the table, else ``"reach"`` (out of reach or the
-            joint limits).
-        links: the links (:data:`LINK_NAMES`) that hit the part where ``why == "part"``.
+            reproduced the pose clear of the table and of itself but every such one puts a link
+            into the part (``q`` is then one of them), ``"self"`` where one reproduced the pose
+            clear of the table but every such one folds the arm into itself or its scanner,
+            ``"table"`` where one reproduced the pose but every such one puts a link (its
+            capsule) into the table, else ``"reach"`` (out of reach or the joint limits).
+        links: the links (:data:`LINK_NAMES`) that hit the part where ``why == "part"``; the
+            pairs (``"scanner / forearm"``, …, :func:`self_collisions`) where ``why == "self"``.
     """
 
     q: np.ndarray
@@ -626,7 +732,7 @@ class Robot:
         part_in_base: ``T_base_part`` (4, 4), the part frame in the robot base frame, mm.
             Default :data:`DEFAULT_T_BASE_PART` (part 500 mm in front of the base, z up).
         flange_to_scanner: ``T_flange_scanner`` (4, 4), the scanner frame on the flange, mm.
-            Default :data:`DEFAULT_T_FLANGE_SCANNER` (+z along the flange's, 80 mm out).
+            Default :data:`DEFAULT_T_FLANGE_SCANNER` (+z along the flange's, 140 mm out).
         limits: (6, 2) joint limits, rad (default :data:`UR5E_LIMITS`).
         q_reference: (6,) configuration the solutions should stay near when no seed is given
             (default :data:`Q_HOME`).
@@ -635,6 +741,8 @@ class Robot:
             must stay ``link_clearance_mm`` clear of (:func:`links_clear_of`); None: the links are
             not checked (only the table). :meth:`avoiding` attaches a part; the planner does.
         link_clearance_mm: see ``obstacle`` (default :data:`LINK_CLEARANCE_MM`).
+        self_clearance_mm: how far apart the arm's parts and its scanner must stay
+            (:func:`self_collisions`; default :data:`SELF_CLEARANCE_MM`); None: not checked.
 
     The casadi/IPOPT solver is built once here and reused for every target (building it costs
     tens of milliseconds; a solve from a good seed costs a few).
@@ -645,7 +753,8 @@ class Robot:
                  limits: np.ndarray | None = None,
                  q_reference: np.ndarray | None = None,
                  max_iter: int = 100, obstacle: "Obstacle | None" = None,
-                 link_clearance_mm: float = LINK_CLEARANCE_MM):
+                 link_clearance_mm: float = LINK_CLEARANCE_MM,
+                 self_clearance_mm: float | None = SELF_CLEARANCE_MM):
         self.T_base_part = np.array(DEFAULT_T_BASE_PART if part_in_base is None else part_in_base, float)
         self.T_flange_scanner = np.array(DEFAULT_T_FLANGE_SCANNER if flange_to_scanner is None
                                          else flange_to_scanner, float)
@@ -663,8 +772,11 @@ class Robot:
             raise TypeError(f"Robot: obstacle must be a vpp.planning.reach.Obstacle or None, got {type(obstacle).__name__}")
         if not (math.isfinite(link_clearance_mm) and link_clearance_mm >= 0):
             raise ValueError(f"Robot: link_clearance_mm must be finite and ≥ 0, got {link_clearance_mm}")
+        if self_clearance_mm is not None and not (math.isfinite(self_clearance_mm) and self_clearance_mm >= 0):
+            raise ValueError(f"Robot: self_clearance_mm must be finite and ≥ 0 or None, got {self_clearance_mm}")
         self.obstacle = obstacle
         self.link_clearance_mm = float(link_clearance_mm)
+        self.self_clearance_mm = None if self_clearance_mm is None else float(self_clearance_mm)
         self._max_iter = max_iter
         self._solver = self._build_solver(max_iter)
 
@@ -672,7 +784,7 @@ class Robot:
         """The same robot and scanner mount with the part placed at ``T_base_part`` (the part's
         geometry, if attached, goes with it: it is in the part frame)."""
         return Robot(T_base_part, self.T_flange_scanner, self.limits, self.q_reference, self._max_iter,
-                     self.obstacle, self.link_clearance_mm)
+                     self.obstacle, self.link_clearance_mm, self.self_clearance_mm)
 
     def avoiding(self, part) -> "Robot":
         """The same robot (and solver) with its links kept clear of ``part``: a
@@ -685,6 +797,14 @@ class Robot:
         out = copy.copy(self)
         out.obstacle = part
         return out
+
+    def self_collisions(self, q: np.ndarray) -> list[str]:
+        """The pairs of the arm and its scanner (mounted by ``T_flange_scanner``) that come
+        within ``self_clearance_mm`` of each other in q (:func:`self_collisions`; none when the
+        robot was built with ``self_clearance_mm=None``)."""
+        if self.self_clearance_mm is None:
+            return []
+        return self_collisions(q, self.T_flange_scanner, self.self_clearance_mm)
 
     def link_collisions(self, q: np.ndarray) -> list[str]:
         """The links of q that come within ``link_clearance_mm`` of the attached part (none
@@ -783,8 +903,8 @@ class Robot:
 
         Seeds: the analytic branches, each joint shifted by 2π to the value nearest the
         reference, nearest branch first; then the reference itself. Stops at the first seed whose
-        polished solution passes the tolerances, clear of the table and (with a part attached)
-        with its links clear of the part; otherwise returns the best one found, and why
+        polished solution passes the tolerances, clear of the table and of itself and (with a
+        part attached) with its links clear of the part; otherwise returns the best one found, and why
         (:attr:`IKResult.why`).
         """
         T_target = self.flange_target(T_part_scanner)
@@ -795,7 +915,7 @@ class Robot:
         seeds.sort(key=lambda s: float(np.sum((s - ref) ** 2)))
         seeds.append(ref)               # last resort: polish the reference itself
         target = np.concatenate([T_target[:3, :3].ravel(), T_target[:3, 3]])
-        best, total, on_table, in_part = None, 0, False, None
+        best, total, on_table, in_part, in_self = None, 0, False, None, None
         for s in seeds:
             q, dp, dr, its = self._polish(s, target, T_target)
             total += its
@@ -807,14 +927,20 @@ class Robot:
             if not clear_of_table(q):
                 on_table = True
                 continue
+            folded = self.self_collisions(q)
+            if folded:
+                if in_self is None:
+                    in_self = (q, dp, dr, tuple(folded))
+                continue
             hits = self.link_collisions(q)
             if not hits:
                 return IKResult(q, True, dp, dr, total)
             if in_part is None:
                 in_part = (q, dp, dr, tuple(hits))
-        if in_part is not None:
-            q, dp, dr, hits = in_part
-            return IKResult(q, False, dp, dr, total, "part", hits)
+        for why, found in (("part", in_part), ("self", in_self)):
+            if found is not None:
+                q, dp, dr, hits = found
+                return IKResult(q, False, dp, dr, total, why, hits)
         return IKResult(best[0], False, best[1], best[2], total, "table" if on_table else "reach")
 
     def reachable(self, poses, reasons: bool = False):
