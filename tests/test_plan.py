@@ -422,6 +422,20 @@ def test_a_part_out_of_the_robots_reach_is_reported_with_the_remedy(box):
     assert p.specs[0]["status"] == "unreachable" and "--part-in-base" not in p.specs[0]["reason"]
 
 
+def test_a_plan_with_a_mount_inside_the_wrist_warns(box):
+    """A robot whose scanner mount (0 0 80, session 29's default) puts the housing's back 50 mm
+    behind the flange face: the plan says so among its warnings, naming the option; the default
+    mount does not warn."""
+    from vpp.planning.reach import Robot, _translation
+
+    roi = parse_roi({"specs": [{"name": "top_flat", "type": "flatness", "faces": [1]}]}, box)
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS,
+             robot=Robot(flange_to_scanner=_translation(0.0, 0.0, 80.0)))
+    assert any("45 mm into the robot's wrist" in w and "--scanner-mount" in w for w in p.solver["warnings"])
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=Robot())
+    assert not any("wrist" in w for w in p.solver.get("warnings", []))
+
+
 @pytest.mark.parametrize("up, yaw", [("-z", 0.0), ("+x", 30.0)])
 def test_a_part_laid_on_another_face_is_planned_where_it_lies(box, up, yaw):
     """The box's bottom (face 2) rests on the table as modelled: no pose sees it. Laid upside

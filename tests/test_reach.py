@@ -480,3 +480,20 @@ def test_the_home_posture_is_clear_of_itself():
     assert min(self_gaps(Q_HOME).values()) > SELF_CLEARANCE_MM
     with pytest.raises(ValueError, match="self_clearance_mm"):
         Robot(self_clearance_mm=-1.0)
+
+
+@pytest.mark.parametrize("z, overlap", [(60.0, 45.0), (100.0, 30.0), (120.0, 10.0), (140.0, 0.0), (200.0, 0.0)])
+def test_a_mount_that_puts_the_housing_into_the_wrist_is_measured_in_closed_form(z, overlap):
+    """The housing (130 mm behind the projector's centre) on a mount z mm out along the flange axis:
+    its back at z − 130 in the flange frame, wrist 3's axis ending 45 mm (its radius) behind the
+    face, so it reaches min(45, 130 − z) mm into wrist 3 for z > 85, 45 mm (the axis inside the
+    box) below; turning the scanner about the flange axis changes nothing."""
+    from vpp.planning.reach import _translation, mount_overlap
+
+    T = _translation(0.0, 0.0, z)
+    assert mount_overlap(T) == pytest.approx(overlap)
+    c, s = math.cos(0.7), math.sin(0.7)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    assert mount_overlap(T) == pytest.approx(overlap)
+    assert mount_overlap() == 0.0
+

@@ -766,7 +766,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the scanner on the robot's flange, T_flange_scanner: X Y Z (mm, the scanner's axes "
                         "the flange's), 16 numbers (a 4x4 transform, row by row), or a JSON file (a 4x4, "
                         "{\"T_flange_scanner\": ...}, or a plan.json: its solver.flange_to_scanner); "
-                        "default 0 0 80")
+                        "default 0 0 140: the housing's back on a 10 mm plate on the flange face")
     p.add_argument("--part-yaw", type=float, default=0.0, metavar="DEG",
                    help="the part turned about the vertical by DEG, to show the robot another side (default 0)")
     p.add_argument("--setups", type=int, default=1, metavar="N",

@@ -287,6 +287,9 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
               if coverage != "fov" else None)
     if coarse:
         say(f"warning: {coarse}")
+    mount = mount_note(robot)
+    if mount:
+        say(f"warning: {mount}")
     sample = (sampled_mask(part.face_ids, roi_mask, seed, SETUP_PER_FACE if setups else PER_FACE) if graded
               else None)
     cand_mask = roi_mask if candidate_roi is None else candidate_roi.mask(part) | roi_mask
@@ -645,8 +648,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         solver["unreachable_poses"] = dict(unreachable_poses)
         # the scanner's mount on the flange, which the joints are for as much as the placement
         solver["flange_to_scanner"] = np.asarray(robot.T_flange_scanner, float).tolist()
-    if coarse:
-        solver["warnings"] = [coarse]
+    if coarse or mount:
+        solver["warnings"] = [w for w in (coarse, mount) if w]
     if coverage == "fov":
         # FOV-only counts every visible triangle acquired; where the simulation of the same poses
         # acquires much less (glossy metal seen at the wrong angle or exposure), say so
@@ -785,6 +788,24 @@ def placed(part: Part, robot):
     moved = np.eye(4)
     moved[:3, 3] = robot.T_base_part[:3, 3]
     return part, robot.placed_at(moved), turn, placement
+
+
+def mount_note(robot) -> str | None:
+    """A warning where the robot's scanner mount puts the scanner's body into its wrist
+    (:func:`vpp.planning.reach.mount_overlap`), else None (and None without a robot)."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+    from vpp.planning.reach import mount_overlap
+
+    if robot is None:
+        return None
+    overlap = mount_overlap(robot.T_flange_scanner)
+    if overlap <= 0:
+        return None
+    size = " × ".join(f"{v:g}" for v in BODY_MAX - BODY_MIN)
+    return (f"the scanner mount puts the scanner's body (a {size} mm box reaching {-BODY_MIN[2]:g} mm behind the "
+            f"projector's centre) {overlap:.0f} mm into the robot's wrist: the joints are for a mount that cannot "
+            "be built; move the scanner out along the flange axis (--scanner-mount; the default, 0 0 140, puts the "
+            "housing's back on a 10 mm plate on the flange face)")
 
 
 def reachable_candidates(part: Part, scanner: Scanner, roi_mask: np.ndarray, robot, coverage: str, seed: int,

@@ -263,6 +263,29 @@ def segment_box_distance(p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.
     return np.linalg.norm(pts - np.clip(pts, lo, hi), axis=-1).min(axis=1)
 
 
+#: Wrist 3 as a mount meets it: radius 45 mm (cuRobo's wrist 3 sphere, 0.043 m, and 2 mm), around
+#: the flange axis from wrist 2's axis (d6 = 99.6 mm behind the flange face) to the face.
+WRIST3_RADIUS_MM = 45.0
+
+
+def mount_overlap(T_flange_scanner: np.ndarray | None = None) -> float:
+    """How far (mm) the scanner's body box (:data:`vpp.planning.candidates.BODY_MIN` …
+    ``BODY_MAX`` in the scanner frame), mounted by ``T_flange_scanner`` (default
+    :data:`DEFAULT_T_FLANGE_SCANNER`), reaches into wrist 3; 0 where it stays clear. Wrist 3 is a
+    capsule of :data:`WRIST3_RADIUS_MM` whose axis runs from wrist 2's axis to one radius behind
+    the flange face, so that it ends flat-ish at the face and a housing resting on the face is
+    clear. A positive overlap means the mount and the body the planner assumes disagree: the
+    joints would be for a scanner that cannot be mounted so."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+
+    T = DEFAULT_T_FLANGE_SCANNER if T_flange_scanner is None else np.asarray(T_flange_scanner, float)
+    axis = np.array([[0.0, 0.0, -UR5E_D_MM[5]], [0.0, 0.0, -WRIST3_RADIUS_MM]])    # flange frame
+    T_sf = _inv(T)
+    a = axis @ T_sf[:3, :3].T + T_sf[:3, 3]                                        # scanner frame
+    gap = float(segment_box_distance(a[0], a[1], BODY_MIN, BODY_MAX)[0])
+    return max(0.0, WRIST3_RADIUS_MM - gap)
+
+
 def self_gaps(q: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> dict[tuple[str, str], float]:
     """The gap (mm: the distance between the two surfaces, negative where they overlap) of each
     pair of :data:`SELF_PAIRS` in configuration q (6,): capsules by their axes' distance less
