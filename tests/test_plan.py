@@ -1067,3 +1067,12 @@ def test_the_margin_tie_break_and_a_headroom_floor(plate):
     # share = (seen − 0.3) / (reach − 0.3): both plans imply the same reach, what every candidate sees
     reach = [0.3 + (seen_share(p.poses) - 0.3) / p.solver["headroom"]["share"] for p in (own, floor)]
     assert abs(reach[0] - reach[1]) < 1e-6 and 0.5 < reach[0] <= 1 + 1e-9, reach
+
+
+def test_the_unreachable_reason_names_the_arm_through_the_part_and_folded_into_itself():
+    from vpp.planning.plan import unreachable_text
+
+    both = unreachable_text({"reach": 97, "table": 0, "self": 2, "part": 48})
+    assert "through the part: 48 poses" in both and "into itself or its scanner: 2 poses" in both
+    assert unreachable_text({"reach": 3, "self": 0, "part": 0}) == ""
+    assert "part" not in unreachable_text({"self": 1})

@@ -622,8 +622,7 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             far = [f for f in bad if f in beyond]
             if far:
                 why += ("; poses out of the robot's reach"
-                        + (f" (or whose every solution puts the arm's links through the part: "
-                           f"{unreachable_poses['part']} poses)" if unreachable_poses.get("part") else "")
+                        + unreachable_text(unreachable_poses)
                         + " would see more of faces " + ", ".join(
                     f"{f} (up to {beyond[f]:.0%} visible)" for f in far) + ": place the part elsewhere in "
                     "the robot's base frame (--part-in-base X Y Z), or turn it (--part-yaw DEG, --part-up AXIS)")
@@ -788,6 +787,14 @@ def placed(part: Part, robot):
     moved = np.eye(4)
     moved[:3, 3] = robot.T_base_part[:3, 3]
     return part, robot.placed_at(moved), turn, placement
+
+
+def unreachable_text(counts: dict) -> str:
+    """`` (or whose every solution puts the arm's links through the part: 48 poses, or folds
+    the arm into itself: 2)`` from :func:`reachable_candidates`' counts, "" where neither."""
+    said = ([f"puts the arm's links through the part: {counts['part']} poses"] if counts.get("part") else []) + \
+           ([f"folds the arm into itself or its scanner: {counts['self']} poses"] if counts.get("self") else [])
+    return f" (or whose every solution {', or '.join(said)})" if said else ""
 
 
 def mount_note(robot) -> str | None:
