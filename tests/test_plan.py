@@ -1076,3 +1076,27 @@ def test_the_unreachable_reason_names_the_arm_through_the_part_and_folded_into_i
     assert "through the part: 48 poses" in both and "into itself or its scanner: 2 poses" in both
     assert unreachable_text({"reach": 3, "self": 0, "part": 0}) == ""
     assert "part" not in unreachable_text({"self": 1})
+
+
+def test_a_plan_says_how_the_robot_moves_between_its_poses(box):
+    """A multi-pose plan of the box's four sides: plan.json's solver.moves has one row per move
+    between consecutive robot poses, each clear (as a joint move, with another joint turn or
+    branch, or through via postures) or said blocked; the joints written still reproduce every
+    pose."""
+    from vpp.planning.moves import check_move
+    from vpp.planning.reach import Robot, fk
+
+    roi = parse_roi({"specs": [{"name": "sides", "type": "flatness", "faces": [3, 4, 5, 6]}]}, box)
+    robot = Robot()
+    p = plan(box, roi, Scanner.preset(), coverage="fov", candidate_options=OPTS, robot=robot)
+    assert p.robot_poses >= 2
+    moves = p.solver["moves"]
+    assert len(moves) == p.robot_poses - 1
+    assert [m["robot_poses"] for m in moves] == [[k, k + 1] for k in range(1, p.robot_poses)]
+    placed = robot.avoiding(box)
+    for m in moves:
+        q0, q1 = (np.radians(p.poses[m[k]].joints_deg) for k in ("from", "to"))
+        assert check_move(placed, box, q0, q1).clear == (m["clear"] and not m.get("via_joints_deg"))
+    for q in p.poses:
+        T = np.asarray(p.solver["part_in_base"]) @ q.T_part_scanner
+        assert np.abs(fk(np.radians(q.joints_deg)) @ robot.T_flange_scanner - T).max() < 0.01

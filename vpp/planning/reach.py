@@ -117,7 +117,7 @@ def table_gaps(q: np.ndarray) -> np.ndarray:
     """(6,) heights (mm) of the lowest point of each link capsule of :data:`LINKS` above the
     table z = 0: its axis's lower end less its radius (a capsule's lowest point lies below the
     lower end of its axis)."""
-    return link_segments(q)[:, :, 2].min(axis=1) - LINK_RADII_MM
+    return link_segments(q)[..., 2].min(axis=-1) - LINK_RADII_MM
 
 
 def clear_of_table(q: np.ndarray, clearance_mm: float = TABLE_CLEARANCE_MM) -> bool:
@@ -163,17 +163,20 @@ _AXIS_STEP_MM = 10.0
 
 
 def joint_frames(q: np.ndarray) -> np.ndarray:
-    """(6, 4, 4) base-frame DH frames 1–6 (``T_base_i``) of joint angles q (6,), mm."""
-    T = np.eye(4)
+    """(6, 4, 4) base-frame DH frames 1–6 (``T_base_i``) of joint angles q (6,), mm; (N, 6, 4, 4)
+    for (N, 6) joint angles."""
+    q = np.asarray(q, float)
+    T = np.broadcast_to(np.eye(4), q.shape[:-1] + (4, 4))
     out = []
     for i in range(6):
-        T = T @ _dh(float(q[i]), UR5E_D_MM[i], UR5E_A_MM[i], UR5E_ALPHA[i])
+        T = T @ _dh(q[..., i], UR5E_D_MM[i], UR5E_A_MM[i], UR5E_ALPHA[i])
         out.append(T)
-    return np.array(out)
+    return np.stack(out, axis=-3)
 
 
 def link_segments(q: np.ndarray) -> np.ndarray:
-    """(6, 2, 3) base-frame axes (start, end; mm) of the link capsules :data:`LINKS`.
+    """(6, 2, 3) base-frame axes (start, end; mm) of the link capsules :data:`LINKS` ((N, 6, 2, 3)
+    for (N, 6) joint angles).
 
     Consecutive DH origins are not the physical links: DH frames 1–3 (shoulder, elbow, wrist 1)
     lie in one plane through the base axis, while the UR5e's upper arm is offset from it by
@@ -196,11 +199,12 @@ def link_segments(q: np.ndarray) -> np.ndarray:
     scanner's mount) and the scanner, whose body the candidates check.
     """
     F = joint_frames(np.asarray(q, float))
-    P = F[:, :3, 3]                    # P[0] = P1 ... P[5] = P6
-    z1 = F[0, :3, 2]
+    P = [F[..., i, :3, 3] for i in range(5)]          # P[0] = P1 ... P[4] = P5
+    z1 = F[..., 0, :3, 2]
     s, e = UR5E_SHOULDER_OFFSET_MM * z1, UR5E_ELBOW_OFFSET_MM * z1
-    return np.array([[P[0], P[0] + s], [P[0] + s, P[1] + s], [P[1] + e, P[1] + s],
-                     [P[1] + e, P[2] + e], [P[2] + e, P[3]], [P[3], P[4]]])
+    ends = [(P[0], P[0] + s), (P[0] + s, P[1] + s), (P[1] + e, P[1] + s),
+            (P[1] + e, P[2] + e), (P[2] + e, P[3]), (P[3], P[4])]
+    return np.stack([np.stack(pair, axis=-2) for pair in ends], axis=-3)
 
 
 # --- the arm against itself and its scanner ----------------------------------------------------
@@ -286,29 +290,38 @@ def mount_overlap(T_flange_scanner: np.ndarray | None = None) -> float:
     return max(0.0, WRIST3_RADIUS_MM - gap)
 
 
+def self_gaps_batch(qs: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> np.ndarray:
+    """(N, len(:data:`SELF_PAIRS`)) gaps of :func:`self_gaps` for N configurations (N, 6), in the
+    order of :data:`SELF_PAIRS`."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+
+    qs = np.asarray(qs, float).reshape(-1, 6)
+    F = joint_frames(qs)                                         # (N, 6, 4, 4)
+    links = link_segments(qs)                                    # (N, 6, 2, 3)
+    seg = {n: links[:, i] for i, n in enumerate(LINK_NAMES)}
+    seg["base"] = np.broadcast_to(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, UR5E_D_MM[0]]]), (len(qs), 2, 3))
+    radius = dict(zip(LINK_NAMES, LINK_RADII_MM)) | {"base": BASE_RADIUS_MM}
+    T_fs = DEFAULT_T_FLANGE_SCANNER if T_flange_scanner is None else np.asarray(T_flange_scanner, float)
+    T_bs = F[:, 5] @ T_fs                                        # scanner in the base frame
+    R, t = T_bs[:, :3, :3], T_bs[:, :3, 3]
+    out = np.empty((len(qs), len(SELF_PAIRS)))
+    for k, (a, b) in enumerate(SELF_PAIRS):
+        if a == "scanner":                                       # base → scanner frame: Rᵀ (x − t)
+            s = np.einsum("nji,nkj->nki", R, seg[b] - t[:, None])
+            out[:, k] = segment_box_distance(s[:, 0], s[:, 1], BODY_MIN, BODY_MAX) - radius[b]
+        else:
+            out[:, k] = (_segment_segment_distance(seg[a][:, 0], seg[a][:, 1], seg[b][:, 0], seg[b][:, 1])
+                         - radius[a] - radius[b])
+    return out
+
+
 def self_gaps(q: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> dict[tuple[str, str], float]:
     """The gap (mm: the distance between the two surfaces, negative where they overlap) of each
     pair of :data:`SELF_PAIRS` in configuration q (6,): capsules by their axes' distance less
     both radii, the scanner's body box (mounted by ``T_flange_scanner``, default
     :data:`DEFAULT_T_FLANGE_SCANNER`) by the distance of a capsule's axis to the box less its
     radius (0 inside, so a capsule entering the box reads −radius at most)."""
-    from vpp.planning.candidates import BODY_MAX, BODY_MIN
-
-    q = np.asarray(q, float)
-    seg = {n: s for n, s in zip(LINK_NAMES, link_segments(q))}
-    seg["base"] = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, UR5E_D_MM[0]]])
-    radius = dict(zip(LINK_NAMES, LINK_RADII_MM)) | {"base": BASE_RADIUS_MM}
-    T_fs = DEFAULT_T_FLANGE_SCANNER if T_flange_scanner is None else np.asarray(T_flange_scanner, float)
-    T_sb = _inv(fk(q) @ T_fs)                                   # base frame → scanner frame
-    out = {}
-    for a, b in SELF_PAIRS:
-        if a == "scanner":
-            s = seg[b] @ T_sb[:3, :3].T + T_sb[:3, 3]
-            out[(a, b)] = float(segment_box_distance(s[0], s[1], BODY_MIN, BODY_MAX)[0]) - radius[b]
-        else:
-            out[(a, b)] = float(_segment_segment_distance(seg[a][0], seg[a][1], seg[b][None, 0],
-                                                          seg[b][None, 1])[0]) - radius[a] - radius[b]
-    return out
+    return {pair: float(g) for pair, g in zip(SELF_PAIRS, self_gaps_batch(q, T_flange_scanner)[0])}
 
 
 def self_collisions(q: np.ndarray, T_flange_scanner: np.ndarray | None = None,
@@ -324,11 +337,12 @@ def _dot(a, b):
 
 
 def _segment_segment_distance(p0, p1, a, b):
-    """Distances (M,) between the segment p0–p1 ((3,), not degenerate) and segments a–b ((M, 3)
-    each; degenerate ones are points). Ericson, Real-Time Collision Detection §5.1.9."""
+    """Distances (M,) between the segments p0–p1 (not degenerate) and a–b (degenerate ones are
+    points), each (3,) or (M, 3), broadcast. Ericson, Real-Time Collision Detection §5.1.9."""
+    p0, p1, a, b = np.broadcast_arrays(*(np.asarray(x, float) for x in (p0, p1, a, b)))
     d1, d2, r = p1 - p0, b - a, p0 - a
-    aa = float(d1 @ d1)
-    e, f, c, bb = _dot(d2, d2), _dot(d2, r), r @ d1, d2 @ d1
+    aa = _dot(d1, d1)
+    e, f, c, bb = _dot(d2, d2), _dot(d2, r), _dot(r, d1), _dot(d2, d1)
     point = e <= 1e-18 * aa                    # a degenerate edge: the distance to a point
     denom = aa * e - bb * bb
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -337,7 +351,7 @@ def _segment_segment_distance(p0, p1, a, b):
     low, high = (t < 0) | point, t > 1
     s = np.where(low, np.clip(-c / aa, 0, 1), np.where(high, np.clip((bb - c) / aa, 0, 1), s))
     t = np.clip(t, 0, 1)
-    return np.linalg.norm((p0 + s[:, None] * d1) - (a + t[:, None] * d2), axis=1)
+    return np.linalg.norm((p0 + s[..., None] * d1) - (a + t[..., None] * d2), axis=-1)
 
 
 def _inside(x, A, B, C, n):

@@ -243,6 +243,13 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
                      "the coverage it could have above its requirement (what the planned poses see, over what "
                      "every candidate sees); thin headroom is where a scan that falls short of the model "
                      "fails the spec.</p>\n") + warn_line
+    if solver.get("moves"):
+        from vpp.planning.moves import moves_summary
+
+        blocked = any(not m["clear"] and not m.get("via") for m in solver["moves"])
+        warn_line += (f"<p>{'<b>Moves:</b>' if blocked else 'Moves:'} {e(moves_summary(solver['moves']))} "
+                      "(joint moves checked against the table, the part and the arm itself; plan.json "
+                      "solver.moves).</p>\n")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vpp scan plan: {e(part.name)}</title>
 <style>
