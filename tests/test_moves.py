@@ -95,3 +95,27 @@ def test_via_posture_keeps_the_scanners_orientation():
     v = via_posture(q)
     assert np.allclose(v[1:3], Q_HOME[1:3]) and v[0] == q[0] and np.allclose(v[4:], q[4:])
     assert np.abs(fk(v)[:3, :3] - fk(q)[:3, :3]).max() < 1e-9        # the same orientation, lifted
+
+
+def test_a_move_blocked_whatever_the_next_pose_does_is_cleared_from_the_start_poses_other_joints():
+    """The wrist-2 move of the test above under joint limits that leave the next pose no other
+    joints (its wrist 2 a whole turn away is out of range, its other branches too) and the start
+    pose one: wrist 2 a turn up. The move is cleared by starting from there (start_changed), the
+    way round that avoids the forearm; the start's joints still put the flange where they did."""
+    from vpp.planning.moves import alternatives, check_move, plan_moves
+
+    q_mid = np.array([2.999, -1.395, 0.823, -1.519, 2.83, -1.287])
+    q0, q1 = q_mid.copy(), q_mid.copy()
+    q0[4] -= 1.0
+    q1[4] += 1.0
+    limits = np.stack([q_mid - 0.3, q_mid + 0.3], axis=1)
+    limits[4] = [q0[4] - 0.1, q0[4] + 2 * math.pi + 0.1]
+    robot = Robot(limits=limits)
+    assert alternatives(q1, q0, robot.limits) == []
+    assert not check_move(robot, None, q0, q1).clear
+    joints, moves = plan_moves(robot, None, [q0, q0, q1])              # two exposures at the start
+    row = moves[0]
+    assert row["clear"] and row["start_changed"] and row["robot_poses"] == [1, 2]
+    assert joints[0][4] == pytest.approx(q0[4] + 2 * math.pi) and np.allclose(joints[0], joints[1])
+    assert np.allclose(joints[2], q1) and np.abs(fk(joints[0]) - fk(q0)).max() < 1e-9
+    assert check_move(robot, None, joints[1], joints[2]).clear

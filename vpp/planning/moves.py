@@ -24,7 +24,8 @@ A move that fails is tried again with the next pose's joints turned the other wa
 base's and the wrists' ±360° give each angle two representatives: :func:`representatives`), then
 through *via* postures: a pose's joints with the shoulder and elbow raised to the home posture's
 (:data:`~vpp.planning.reach.Q_HOME`) and wrist 1 compensating, which lifts the scanner away from
-the part without turning it (:func:`via_posture`). plan.json's ``solver.moves`` says, for each
+the part without turning it (:func:`via_posture`), then with other joints at the pose it starts
+from (the move into that pose kept clear). plan.json's ``solver.moves`` says, for each
 move, whether it is clear, else where the chained move was blocked and by what, and how it was
 cleared (:func:`plan_moves`).
 """
@@ -221,7 +222,9 @@ def plan_moves(robot, part, joints: list[np.ndarray]) -> tuple[list[np.ndarray],
     scans, 0-based, in ``joints``' order; k: the robot poses, 1-based), with, where the move as chained was
     blocked, ``"blocked_at"`` (share of the way) and ``"by"``, and how it was cleared: ``"turned"``
     (the joints, 1–6, that turn the other way round) or ``"via"`` (True: through the via postures
-    of its start, its end, or both, whose joints ``"via_joints_deg"`` lists; False: no way found)."""
+    of its start, its end, or both, whose joints ``"via_joints_deg"`` lists; False: no way found),
+    or ``"start_changed"`` (other joints for the pose it starts from, :func:`_restart`; the move
+    into that pose, still clear, then says ``"revised"``)."""
     out_joints = [np.asarray(q, float).copy() for q in joints]
     moves = []
     pose = 1
@@ -250,14 +253,65 @@ def plan_moves(robot, part, joints: list[np.ndarray]) -> tuple[list[np.ndarray],
             else:
                 # through the start's via posture, the end's, or both in turn
                 v0, v1 = via_posture(q0), via_posture(q1)
+                inside = lambda v: bool(np.all((v >= robot.limits[:, 0]) & (v <= robot.limits[:, 1])))  # noqa: E731
                 for path in ([q0, v0, q1], [q0, v1, q1], [q0, v0, v1, q1]):
-                    if all(check_move(robot, part, a, b).clear for a, b in zip(path[:-1], path[1:])):
+                    if all(inside(v) for v in path[1:-1]) and \
+                            all(check_move(robot, part, a, b).clear for a, b in zip(path[:-1], path[1:])):
                         row.update(via=True, via_joints_deg=[np.degrees(v).round(4).tolist() for v in path[1:-1]])
                         break
                 else:
                     row.update(via=False)
+                    _restart(robot, part, out_joints, moves, row, i, j)
         moves.append(row)
     return out_joints, moves
+
+
+#: a blocked move's start pose: other joints tried for it (each with the next pose's alternatives)
+MAX_RESTARTS = 6
+
+
+def _same_run(joints: list[np.ndarray], k: int, step: int) -> list[int]:
+    """Indices of the scans of the pose at scan k (its exposures: equal consecutive joints),
+    going from k by ``step`` (−1 back, +1 on) while the joints stay equal."""
+    out, q = [k], joints[k]
+    k += step
+    while 0 <= k < len(joints) and np.allclose(joints[k], q, atol=1e-9):
+        out.append(k)
+        k += step
+    return out
+
+
+def _restart(robot, part, joints: list[np.ndarray], moves: list[dict], row: dict, i: int, j: int) -> None:
+    """A move i → j blocked whatever the next pose's joints: try other joints for its start pose
+    (:func:`alternatives` of scan i's, up to :data:`MAX_RESTARTS`), each keeping the move into it
+    clear (the previous one, if any), with the next pose's joints or their alternatives. On
+    success the joints of both poses are replaced in ``joints``, the previous move's row says
+    ``revised``, and ``row`` becomes clear with ``start_changed``."""
+    start = _same_run(joints, i, -1)
+    before = start[-1] - 1                       # the scan the robot comes from, if any
+    q_prev = joints[before] if before >= 0 else None
+    q0, q1 = joints[i], joints[j]
+    for alt0 in alternatives(q0, q0 if q_prev is None else q_prev, robot.limits)[:MAX_RESTARTS]:
+        into = None if q_prev is None else check_move(robot, part, q_prev, alt0)
+        if into is not None and not into.clear:
+            continue
+        for alt1 in [q1] + alternatives(q1, alt0, robot.limits)[:MAX_RESTARTS]:
+            m = check_move(robot, part, alt0, alt1)
+            if not m.clear:
+                continue
+            for k in start:
+                joints[k] = alt0.copy()
+            for k in _same_run(joints, j, +1):
+                joints[k] = alt1.copy()
+            if into is not None and moves:
+                for key in ("via", "via_joints_deg"):
+                    moves[-1].pop(key, None)
+                moves[-1].update(clear=True, samples=into.samples, revised=True)
+            row.pop("via", None)
+            row.update(clear=True, samples=m.samples, start_changed=True,
+                       other_branch=bool(np.abs(np.angle(np.exp(1j * (alt1 - q1)))).max() > 1e-6),
+                       turned=[k + 1 for k in range(6) if abs(alt1[k] - q1[k]) > 1e-6])
+            return
 
 
 def _pair(m: dict) -> str:
@@ -270,9 +324,10 @@ def moves_summary(moves: list[dict]) -> str:
     for the next pose, through via postures, or blocked (robot poses numbered from 1)."""
     if not moves:
         return "no move between poses"
-    direct = sum(m["clear"] and "turned" not in m for m in moves)
-    turned = [m for m in moves if m.get("turned") and not m.get("other_branch")]
-    branch = [m for m in moves if m.get("other_branch")]
+    direct = sum(m["clear"] and "turned" not in m and not m.get("start_changed") for m in moves)
+    restarted = [m for m in moves if m.get("start_changed")]
+    turned = [m for m in moves if m.get("turned") and not m.get("other_branch") and not m.get("start_changed")]
+    branch = [m for m in moves if m.get("other_branch") and not m.get("start_changed")]
     via = [m for m in moves if not m["clear"] and m.get("via")]
     blocked = [m for m in moves if not m["clear"] and not m.get("via")]
     text = f"{direct} of {len(moves)} moves between poses clear as joint moves"
@@ -282,6 +337,8 @@ def moves_summary(moves: list[dict]) -> str:
     if branch:
         text += "; " + ", ".join(_pair(m) for m in branch) + \
             " clear with the next pose's arm in another branch"
+    if restarted:
+        text += "; " + ", ".join(_pair(m) for m in restarted) + " clear with other joints at the pose it starts from"
     if via:
         text += "; " + ", ".join(_pair(m) for m in via) + " clear through raised via postures"
     if blocked:
