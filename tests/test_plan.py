@@ -152,6 +152,11 @@ def test_vpp_plan_command_and_report(tmp_path, box):
     assert status_meaning(d["solver"]["status"]) and status_meaning(d["solver"]["status"]) in html
     assert status_meaning("core_optimal, optimal by exhaustive search").startswith("proved the fewest")
     assert status_meaning("no such status") == "" and all(STATUS_MEANING.values())
+    # the robot at each pose: the arm's lines drawn (dark grey, 2 px) in cell.png, on the page too
+    from PIL import Image
+
+    cell = np.asarray(Image.open(out / "cell.png").convert("RGB")).astype(int)
+    assert (np.abs(cell - [60, 60, 70]).sum(axis=2) < 10).sum() > 1500 and "id='cell'" in html
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("headless Chromium is not installed (scripts/test.sh installs it as root)")
@@ -288,8 +293,8 @@ def test_library_call(box, tmp_path):
     assert d["inputs"]["mesh"]["mean_edge_mm"] == pytest.approx(edges.mean(), abs=1e-4)
     # and writes what the command writes: plan.json (the plan's own dict), report.html, pictures
     p.write(tmp_path / "out")
-    assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["coverage.png", "coverage_back.png", "plan.json",
-                                                                  "report.html"]
+    assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["cell.png", "coverage.png", "coverage_back.png",
+                                                                  "plan.json", "report.html"]
     assert json.loads((tmp_path / "out" / "plan.json").read_text()) == json.loads(json.dumps(d))
     assert "top" in (tmp_path / "out" / "report.html").read_text()
     from vpp.planning.plan import plan as plain_plan
@@ -1100,3 +1105,17 @@ def test_a_plan_says_how_the_robot_moves_between_its_poses(box):
     for q in p.poses:
         T = np.asarray(p.solver["part_in_base"]) @ q.T_part_scanner
         assert np.abs(fk(np.radians(q.joints_deg)) @ robot.T_flange_scanner - T).max() < 0.01
+
+
+def test_the_arm_is_drawn_where_the_robot_stands():
+    """arm_lines: the chain starts at the base's origin and ends at the flange, in the part's
+    frame; the scanner's body is its 12 box edges, 200, 70 and 140 mm long (BODY_MIN … BODY_MAX)."""
+    from vpp.planning.reach import DEFAULT_T_BASE_PART, DEFAULT_T_FLANGE_SCANNER, Q_HOME, fk
+    from vpp.planning.report import arm_lines
+
+    lines = arm_lines(Q_HOME, DEFAULT_T_BASE_PART, DEFAULT_T_FLANGE_SCANNER)
+    chain, edges = lines[0], lines[1:]
+    T_pb = np.linalg.inv(DEFAULT_T_BASE_PART)
+    assert np.allclose(chain[0], T_pb[:3, 3]) and np.allclose(chain[-1], (T_pb @ fk(Q_HOME))[:3, 3])
+    lengths = sorted(round(float(np.linalg.norm(e[1] - e[0])), 6) for e in edges)
+    assert lengths == [70.0] * 4 + [140.0] * 4 + [200.0] * 4

@@ -94,6 +94,75 @@ def pose_labels(scanner: Scanner, poses: list[np.ndarray]) -> list[tuple[np.ndar
     return labels
 
 
+def arm_lines(joints_rad: np.ndarray, T_base_part: np.ndarray, T_flange_scanner: np.ndarray) -> list[np.ndarray]:
+    """Polylines (part frame) drawing the UR5e at joints (6,) rad: the base axis, the capsules'
+    axes in order (:func:`vpp.planning.reach.link_segments`), wrist 3 to the flange, and the
+    scanner's body box (:data:`vpp.planning.candidates.BODY_MIN` … ``BODY_MAX``)."""
+    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+    from vpp.planning.reach import UR5E_D_MM, fk, link_segments
+
+    q = np.asarray(joints_rad, float)
+    seg = link_segments(q)
+    flange = fk(q)
+    chain = [np.zeros(3), np.array([0.0, 0.0, UR5E_D_MM[0]])] + [p for s in seg for p in s] + [flange[:3, 3]]
+    T_bs = flange @ np.asarray(T_flange_scanner, float)
+    lo, hi = BODY_MIN, BODY_MAX
+    c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    c = c @ T_bs[:3, :3].T + T_bs[:3, 3]
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    T_pb = np.linalg.inv(np.asarray(T_base_part, float))
+    to_part = lambda pts: np.asarray(pts, float) @ T_pb[:3, :3].T + T_pb[:3, 3]  # noqa: E731
+    return [to_part(np.array(chain))] + [to_part(c[[a, b]]) for a, b in edges]
+
+
+#: The cell picture's viewpoint direction in the robot's base frame (from the cell's middle).
+CELL_DIRECTION = (0.25, -1.0, 0.55)
+
+
+def cell_picture(part: Part, colors: np.ndarray, joints_deg: list, T_base_part: np.ndarray,
+                 T_flange_scanner: np.ndarray, size=(900, 640)) -> np.ndarray:
+    """(H, W, 3) uint8: the robot cell from the side: the part (coloured as in the overview), the
+    robot at each distinct pose (:func:`arm_lines`, numbered in scanning order at the flange) and
+    the table's outline around the base and the part."""
+    T_base_part = np.asarray(T_base_part, float)
+    T_pb = np.linalg.inv(T_base_part)
+    distinct: list[tuple[np.ndarray, list[int]]] = []
+    for k, q in enumerate(joints_deg, 1):
+        same = next((d for d in distinct if np.allclose(d[0], q, atol=1e-6)), None)
+        if same is None:
+            distinct.append((np.asarray(q, float), [k]))
+        else:
+            same[1].append(k)
+    lines, labels = [], []
+    from vpp.planning.reach import fk
+
+    for q, ks in distinct:
+        lines += arm_lines(np.radians(q), T_base_part, T_flange_scanner)
+        flange = fk(np.radians(q))[:3, 3]
+        labels.append((flange @ T_pb[:3, :3].T + T_pb[:3, 3], str(ks[0]) if len(ks) == 1 else f"{ks[0]}-{ks[-1]}"))
+    part_base = part.vertices @ T_base_part[:3, :3].T + T_base_part[:3, 3]
+    arm_base = np.vstack([ln for ln in lines]) @ T_base_part[:3, :3].T + T_base_part[:3, 3]
+    pts = np.vstack([part_base, arm_base])
+    lo, hi = pts.min(axis=0) - 100.0, pts.max(axis=0) + 100.0
+    table = np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0], [lo[0], lo[1], 0]])
+    lines.append(table @ T_pb[:3, :3].T + T_pb[:3, 3])
+    pts = np.vstack([pts, table])
+    d = np.asarray(CELL_DIRECTION, float)
+    d /= np.linalg.norm(d)
+    to_part = lambda x: T_pb[:3, :3] @ x  # noqa: E731
+    centre_base = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    centre = centre_base @ T_pb[:3, :3].T + T_pb[:3, 3]
+    dist = 2.5 * 0.5 * float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    view = look_at(centre + to_part(d) * dist, centre, to_part(np.array([0.0, 0.0, 1.0])))
+    # the focal length that fits everything drawn, 20 px inside the edges
+    inv = np.linalg.inv(view)
+    q = (pts @ T_pb[:3, :3].T + T_pb[:3, 3]) @ inv[:3, :3].T + inv[:3, 3]
+    q = q[q[:, 2] > 1e-6]
+    w, h = size
+    focal = min((w / 2 - 20) / np.abs(q[:, 0] / q[:, 2]).max(), (h / 2 - 20) / np.abs(q[:, 1] / q[:, 2]).max())
+    return render_view(part, view, colors, focal, size, lines, labels, line_width=2)
+
+
 def _png(img: np.ndarray) -> bytes:
     from PIL import Image
 
@@ -147,6 +216,18 @@ def write_report(out_dir: str | Path, part: Part, scanner: Scanner, plan, roi_ma
                                      direction=back_dir, up=up))
     (out_dir / "coverage_back.png").write_bytes(back_png)
     back_b64 = base64.b64encode(back_png).decode("ascii")
+    cell_html = ""
+    written = ["report.html", "coverage.png", "coverage_back.png"]
+    if (plan.solver.get("part_in_base") is not None and plan.poses
+            and all(p.joints_deg is not None for p in plan.poses) and not getattr(plan, "setup_plans", None)):
+        cell_png = _png(cell_picture(part, colors, [p.joints_deg for p in plan.poses], plan.solver["part_in_base"],
+                                     plan.solver.get("flange_to_scanner", np.eye(4))))
+        (out_dir / "cell.png").write_bytes(cell_png)
+        written.append("cell.png")
+        cell_html = ("<h2>The robot at each pose</h2><p>The UR5e's links (capsule axes), wrist 3 and the scanner's "
+                     "body at each robot pose, numbered at the flange in scanning order; the table's outline.</p>"
+                     f"<img id='cell' alt='the robot at each pose' src='data:image/png;base64,"
+                     f"{base64.b64encode(cell_png).decode('ascii')}'>")
     e = html.escape
     setup_imgs = []                # a plan over setups: the part as it lies in each, with that setup's poses
     for k, sub in enumerate(getattr(plan, "setup_plans", None) or [], 1):
@@ -274,10 +355,11 @@ Status: <b>{'every spec met' if plan.ok else 'some specs not met'}</b>{f" ({len(
 <table><tr><th>spec</th><th>faces</th><th>required</th><th>learned</th><th>simulated</th><th>FOV</th>{robust_th}<th>status</th></tr>
 {''.join(rows)}</table>
 {tradeoff_html}
+{cell_html}
 <h2>Poses (scanning order)</h2>
 <table><tr><th>#</th>{'<th>setup</th>' if setups else ''}<th>position (mm)</th><th>viewing axis</th><th>exposure (µs)</th><th>joints (°)</th></tr>
 {''.join(pose_rows)}</table>
 </body></html>
 """
     (out_dir / "report.html").write_text(page, encoding="utf-8")
-    return ["report.html", "coverage.png", "coverage_back.png"]
+    return written

@@ -22,12 +22,13 @@ BACKGROUND = np.array([0.96, 0.96, 0.97])
 
 def render_view(part: Part, T_part_view: np.ndarray, colors: np.ndarray, focal_px: float,
                 size: tuple[int, int], extra_lines: list[np.ndarray] | None = None,
-                labels: list[tuple[np.ndarray, str]] | None = None) -> np.ndarray:
+                labels: list[tuple[np.ndarray, str]] | None = None, line_width: int = 1) -> np.ndarray:
     """(H, W, 3) uint8 image of ``part`` with per-triangle ``colors`` (T, 3) in 0–1.
 
     ``T_part_view`` is the viewpoint's pose (OpenCV axes: +z forward, +y down); ``focal_px`` its
     focal length; ``extra_lines`` polylines (K, 3) in the part frame drawn in dark grey;
-    ``labels`` (point (3,) in the part frame, text) written at the point, kept inside the image.
+    ``labels`` (point (3,) in the part frame, text) written at the point, kept inside the image;
+    ``line_width`` in pixels.
     """
     w, h = size
     uu, vv = np.meshgrid(np.arange(w) - (w - 1) / 2, np.arange(h) - (h - 1) / 2)
@@ -67,7 +68,7 @@ def render_view(part: Part, T_part_view: np.ndarray, colors: np.ndarray, focal_p
             if len(q) < 2:
                 continue
             px = q[:, :2] / q[:, 2:3] * focal_px + [(w - 1) / 2, (h - 1) / 2]
-            draw.line([tuple(p) for p in px], fill=255, width=1)
+            draw.line([tuple(p) for p in px], fill=255, width=int(line_width))
         mask = (np.asarray(layer) > 0) & ~hit.reshape(h, w)
         img[mask] = (60, 60, 70)
     if labels:
