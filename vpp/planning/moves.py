@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vpp.planning.reach import (LINK_RADII_MM, Q_HOME, SELF_CLEARANCE_MM, SELF_PAIRS, TABLE_CLEARANCE_MM,
-                                UR5E_A_MM, UR5E_D_MM, UR5E_LIMITS, UR5E_SHOULDER_OFFSET_MM, _inv, colliding_links,
+from vpp.planning.reach import (LINK_NAMES, LINK_RADII_MM, Q_HOME, SELF_CLEARANCE_MM, SELF_PAIRS, TABLE_CLEARANCE_MM,
+                                UR5E_A_MM, UR5E_D_MM, UR5E_LIMITS, UR5E_SHOULDER_OFFSET_MM, _inv,
                                 joint_frames, link_segments, self_gaps_batch, table_gaps)
 
 #: No point of the arm or the scanner travels more than this between two samples of a move (mm):
@@ -127,6 +127,11 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
         grow = (LINK_RADII_MM + robot.link_clearance_mm + 1.0)[None, :, None]
         near_links = np.all((seg.min(axis=2) - grow <= robot.obstacle.hi)
                             & (seg.max(axis=2) + grow >= robot.obstacle.lo), axis=2).any(axis=1)
+        # the links keep link_clearance_mm (10) from the part: checked at every third sample
+        # (7.5 mm apart at most, so nothing touches between) and at the last
+        stride = max(1, int(math.ceil(robot.link_clearance_mm / STEP_MM)) - 1)
+        every = (np.arange(n) % stride == 0) | (np.arange(n) == n - 1)
+        near_links &= every
     near_body = np.zeros(n, bool)
     if part is not None and part.n_triangles:
         T_ps = T_part_base @ T_bs
@@ -135,9 +140,9 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
         near_body = np.all((pts.min(axis=1) <= hi) & (pts.max(axis=1) >= lo), axis=1)
     for i in np.flatnonzero((near_links | near_body)[:first]):
         if near_links[i]:
-            hits = colliding_links(qs[i], robot.obstacle, robot.link_clearance_mm, T_part_base)
-            if hits:
-                first, why[i] = i, "part: " + ", ".join(hits)
+            hit = robot.obstacle.within(seg[i], LINK_RADII_MM + robot.link_clearance_mm)
+            if hit.any():
+                first, why[i] = i, "part: " + ", ".join(nm for nm, h in zip(LINK_NAMES, hit) if h)
                 break
         if near_body[i] and body_collides(part, T_part_base @ T_bs[i], table_z=None):
             first, why[i] = i, "scanner in the part"
