@@ -10,9 +10,10 @@ above the table, the arm clear of itself and its scanner (:func:`~vpp.planning.r
 :data:`~vpp.planning.reach.SELF_CLEARANCE_MM` apart), the links
 :data:`~vpp.planning.reach.LINK_CLEARANCE_MM` clear of the part, and the scanner's body clear of
 the part (:func:`vpp.planning.candidates.body_collides`, its 5 mm margin) and of the table (its
-corners 5 mm above it). Since no point moves more than 2.5 mm between samples, nothing that keeps
-those clearances at the samples can touch between them: a sampled check with a proof, not a
-hope (the scanner's box against the part is checked on the part's vertices, as the candidates
+corners 5 mm above it); the links against the part at every third sample only (7.5 mm apart,
+under their 10 mm clearance). Since no point moves more than 2.5 mm between samples, nothing
+that keeps those clearances at the samples it is checked at can touch between them: a sampled
+check with a proof, not a hope (the scanner's box against the part is checked on the part's vertices, as the candidates
 are, so a part meshed coarser than the box leaves that one check to its vertices).
 
 The bound: a point beyond joint j lies within R_j of joint j's axis, R_j the sum of the link
