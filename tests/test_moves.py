@@ -8,14 +8,6 @@ import pytest
 from vpp.planning.reach import Q_HOME, UR5E_LIMITS, Robot, fk, joint_frames, link_segments, self_collisions
 
 
-def _corners(T_flange_scanner):
-    from vpp.planning.candidates import BODY_MAX, BODY_MIN
-
-    c = np.array([[x, y, z] for x in (BODY_MIN[0], BODY_MAX[0]) for y in (BODY_MIN[1], BODY_MAX[1])
-                  for z in (BODY_MIN[2], BODY_MAX[2])])
-    return c @ T_flange_scanner[:3, :3].T + T_flange_scanner[:3, 3]            # flange frame
-
-
 def test_no_point_travels_more_than_the_step_between_samples(rng):
     """Along 30 random joint moves, every link capsule's axis ends and every corner of the
     scanner's body move less than STEP_MM between consecutive samples (a chord is no longer than
@@ -23,17 +15,17 @@ def test_no_point_travels_more_than_the_step_between_samples(rng):
     than a tenth of it in every move."""
     from vpp.planning.moves import STEP_MM, move_samples, travel_bounds
 
+    from vpp.planning.candidates import BODY_CORNERS
+
     robot = Robot()
     bounds = travel_bounds(robot.T_flange_scanner)
-    corners = _corners(robot.T_flange_scanner)
     for _ in range(30):
         q0, q1 = rng.uniform(-math.pi, math.pi, (2, 6))
         qs = move_samples(q0, q1, bounds)
         assert np.allclose(qs[0], q0) and np.allclose(qs[-1], q1)
         pts = link_segments(qs).reshape(len(qs), -1, 3)
         F = joint_frames(qs)[:, 5] @ robot.T_flange_scanner
-        body = np.einsum("nij,kj->nki", F[:, :3, :3], corners @ np.linalg.inv(robot.T_flange_scanner)[:3, :3].T
-                         + np.linalg.inv(robot.T_flange_scanner)[:3, 3]) + F[:, None, :3, 3]
+        body = np.einsum("nij,kj->nki", F[:, :3, :3], BODY_CORNERS) + F[:, None, :3, 3]
         step = np.linalg.norm(np.diff(np.concatenate([pts, body], axis=1), axis=0), axis=2).max()
         assert 0.1 * STEP_MM < step <= STEP_MM + 1e-9
     # closed form: the base alone turning by θ needs ⌈θ R₁ / step⌉ + 1 samples

@@ -35,6 +35,10 @@ from vpp.simulation.scanner import Scanner
 #: housing (about 190 x 50 x 120 mm with the cameras' baseline along x).
 BODY_MIN = np.array([-100.0, -35.0, -130.0])
 BODY_MAX = np.array([100.0, 35.0, 10.0])
+#: its eight corners (scanner frame, mm), corner k having BODY_MAX's coordinate on axis a where
+#: bit 2 − a of k is set (so corners k and k ^ 1, k ^ 2, k ^ 4 share an edge)
+BODY_CORNERS = np.array([[x, y, z] for x in (BODY_MIN[0], BODY_MAX[0]) for y in (BODY_MIN[1], BODY_MAX[1])
+                         for z in (BODY_MIN[2], BODY_MAX[2])])
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,9 @@ the part (:func:`vpp.planning.candidates.body_collides`, its 5 mm margin) and of
 corners 5 mm above it); the links against the part at every third sample only (7.5 mm apart,
 under their 10 mm clearance). Since no point moves more than 2.5 mm between samples, nothing
 that keeps those clearances at the samples it is checked at can touch between them: a sampled
-check with a proof, not a hope (the scanner's box against the part is checked on the part's vertices, as the candidates
-are, so a part meshed coarser than the box leaves that one check to its vertices).
+check with a proof, not a hope (the scanner's box against the part is checked on the part's
+vertices, as the candidates are, so a part meshed coarser than the box leaves that one check to
+its vertices).
 
 The bound: a point beyond joint j lies within R_j of joint j's axis, R_j the sum of the link
 lengths (|a| + |d|) from that joint to the flange, the upper arm's offset, the largest capsule
@@ -54,12 +55,10 @@ BODY_TABLE_MARGIN_MM = 5.0
 def travel_bounds(T_flange_scanner: np.ndarray) -> np.ndarray:
     """(6,) R_j (mm): no point of the arm (its capsules, radii included) or of the scanner's body
     lies farther than R_j from joint j's axis (see the module docstring)."""
-    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+    from vpp.planning.candidates import BODY_CORNERS
 
-    corners = np.array([[x, y, z] for x in (BODY_MIN[0], BODY_MAX[0]) for y in (BODY_MIN[1], BODY_MAX[1])
-                        for z in (BODY_MIN[2], BODY_MAX[2])])
     T = np.asarray(T_flange_scanner, float)
-    scanner = float(np.linalg.norm(corners @ T[:3, :3].T + T[:3, 3], axis=1).max())
+    scanner = float(np.linalg.norm(BODY_CORNERS @ T[:3, :3].T + T[:3, 3], axis=1).max())
     links = np.abs(UR5E_A_MM) + np.abs(UR5E_D_MM)
     tail = np.array([links[j:].sum() for j in range(6)])      # joint j's origin to the flange
     return tail + UR5E_SHOULDER_OFFSET_MM + 75.0 + scanner
@@ -91,7 +90,8 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
     it carries one, the part's obstacle for the links) near ``part`` (a
     :class:`vpp.simulation.part.Part` in the part frame, for the scanner's body; None: not
     checked)."""
-    from vpp.planning.candidates import BODY_MAX, BODY_MIN, body_collides
+    from vpp.planning.candidates import BODY_CORNERS as corners
+    from vpp.planning.candidates import body_collides
 
     T_fs = robot.T_flange_scanner
     qs = move_samples(q0, q1, travel_bounds(T_fs))
@@ -110,8 +110,6 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
         fails |= folded
     F = joint_frames(qs)
     T_bs = F[:, 5] @ T_fs                                           # the scanner in the base frame
-    corners = np.array([[x, y, z] for x in (BODY_MIN[0], BODY_MAX[0]) for y in (BODY_MIN[1], BODY_MAX[1])
-                        for z in (BODY_MIN[2], BODY_MAX[2])])
     corner_z = np.einsum("nj,kj->nk", T_bs[:, 2, :3], corners) + T_bs[:, 2, 3:4]
     sunk = (corner_z.min(axis=1) < BODY_TABLE_MARGIN_MM) & ~fails
     why[sunk] = "scanner in the table"

@@ -98,7 +98,7 @@ def arm_lines(joints_rad: np.ndarray, T_base_part: np.ndarray, T_flange_scanner:
     """Polylines (part frame) drawing the UR5e at joints (6,) rad: the base axis, the capsules'
     axes in order (:func:`vpp.planning.reach.link_segments`), wrist 3 to the flange, and the
     scanner's body box (:data:`vpp.planning.candidates.BODY_MIN` … ``BODY_MAX``)."""
-    from vpp.planning.candidates import BODY_MAX, BODY_MIN
+    from vpp.planning.candidates import BODY_CORNERS
     from vpp.planning.reach import UR5E_D_MM, fk, link_segments
 
     q = np.asarray(joints_rad, float)
@@ -106,9 +106,7 @@ def arm_lines(joints_rad: np.ndarray, T_base_part: np.ndarray, T_flange_scanner:
     flange = fk(q)
     chain = [np.zeros(3), np.array([0.0, 0.0, UR5E_D_MM[0]])] + [p for s in seg for p in s] + [flange[:3, 3]]
     T_bs = flange @ np.asarray(T_flange_scanner, float)
-    lo, hi = BODY_MIN, BODY_MAX
-    c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    c = c @ T_bs[:3, :3].T + T_bs[:3, 3]
+    c = BODY_CORNERS @ T_bs[:3, :3].T + T_bs[:3, 3]
     edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
     T_pb = np.linalg.inv(np.asarray(T_base_part, float))
     to_part = lambda pts: np.asarray(pts, float) @ T_pb[:3, :3].T + T_pb[:3, 3]  # noqa: E731
