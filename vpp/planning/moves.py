@@ -85,16 +85,31 @@ class MoveCheck:
     by: str | None = None
 
 
+#: samples checked at a time: a move blocked early stops early
+CHUNK = 512
+
+
 def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
     """:class:`MoveCheck` of the joint move q0 → q1 of ``robot`` (its placement, mount and, when
     it carries one, the part's obstacle for the links) near ``part`` (a
     :class:`vpp.simulation.part.Part` in the part frame, for the scanner's body; None: not
-    checked)."""
+    checked). The samples are checked :data:`CHUNK` at a time, from the start."""
+    qs = move_samples(q0, q1, travel_bounds(robot.T_flange_scanner))
+    n = len(qs)
+    for start in range(0, n, CHUNK):
+        i, why = _first_failure(robot, part, qs[start:start + CHUNK], start, n)
+        if i is not None:
+            return MoveCheck(False, n, round((start + i) / (n - 1), 4), why)
+    return MoveCheck(True, n)
+
+
+def _first_failure(robot, part, qs: np.ndarray, offset: int, n_all: int) -> tuple[int | None, str | None]:
+    """The first of the samples ``qs`` (those from ``offset`` of a move of ``n_all``) that fails a
+    check of :func:`check_move`, and what it fails; (None, None) where none does."""
     from vpp.planning.candidates import BODY_CORNERS as corners
     from vpp.planning.candidates import body_collides
 
     T_fs = robot.T_flange_scanner
-    qs = move_samples(q0, q1, travel_bounds(T_fs))
     n = len(qs)
     fails = np.zeros(n, bool)
     why = np.full(n, None, object)
@@ -126,11 +141,11 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
         grow = (LINK_RADII_MM + robot.link_clearance_mm + 1.0)[None, :, None]
         near_links = np.all((seg.min(axis=2) - grow <= robot.obstacle.hi)
                             & (seg.max(axis=2) + grow >= robot.obstacle.lo), axis=2).any(axis=1)
-        # the links keep link_clearance_mm (10) from the part: checked at every third sample
-        # (7.5 mm apart at most, so nothing touches between) and at the last
+        # the links keep link_clearance_mm (10) from the part: checked at every third sample of
+        # the move (7.5 mm apart at most, so nothing touches between) and at its last
         stride = max(1, int(math.ceil(robot.link_clearance_mm / STEP_MM)) - 1)
-        every = (np.arange(n) % stride == 0) | (np.arange(n) == n - 1)
-        near_links &= every
+        k = offset + np.arange(n)
+        near_links &= (k % stride == 0) | (k == n_all - 1)
     near_body = np.zeros(n, bool)
     if part is not None and part.n_triangles:
         T_ps = T_part_base @ T_bs
@@ -141,14 +156,12 @@ def check_move(robot, part, q0: np.ndarray, q1: np.ndarray) -> MoveCheck:
         if near_links[i]:
             hit = robot.obstacle.within(seg[i], LINK_RADII_MM + robot.link_clearance_mm)
             if hit.any():
-                first, why[i] = i, "part: " + ", ".join(nm for nm, h in zip(LINK_NAMES, hit) if h)
-                break
+                return int(i), "part: " + ", ".join(nm for nm, h in zip(LINK_NAMES, hit) if h)
         if near_body[i] and body_collides(part, T_part_base @ T_bs[i], table_z=None):
-            first, why[i] = i, "scanner in the part"
-            break
-    if first >= n:
-        return MoveCheck(True, n)
-    return MoveCheck(False, n, round(first / (n - 1), 4), str(why[first]))
+            return int(i), "scanner in the part"
+    if first < n:
+        return first, str(why[first])
+    return None, None
 
 
 def via_posture(q: np.ndarray) -> np.ndarray:
@@ -168,8 +181,9 @@ def via_posture(q: np.ndarray) -> np.ndarray:
 #: whole turn away, which turns the link the other way round on the way.
 TURNING_JOINTS = (0, 3, 4, 5)
 
-#: other joints of a pose tried for a blocked move, the least travel first
-MAX_ALTERNATIVES = 12
+#: other joints of a pose tried for a blocked move, the least travel first (the flange's plan of
+#: session 30 cleared its last blocked move with the 16th)
+MAX_ALTERNATIVES = 32
 
 
 def representatives(q: np.ndarray, ref: np.ndarray, limits: np.ndarray = UR5E_LIMITS) -> list[np.ndarray]:
