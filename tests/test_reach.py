@@ -497,3 +497,27 @@ def test_a_mount_that_puts_the_housing_into_the_wrist_is_measured_in_closed_form
     assert mount_overlap(T) == pytest.approx(overlap)
     assert mount_overlap() == 0.0
 
+
+
+
+def test_surface_lower_bounds_never_pass_the_exact_distance(rng):
+    """Obstacle.surface_lower_bounds: for 300 random segments about a meshed box (60 × 40 × 25 mm),
+    never above the exact least segment–triangle distance, and within 25 mm of it (the 10 mm
+    spacing and the triangles' radius); 0 for a segment through it. within(surface_only=True)
+    calls a segment wholly inside the solid clear, and the default calls it hitting."""
+    from scenes import faced_box
+    from vpp.planning.reach import Obstacle, segment_triangle_distance
+
+    box = faced_box()
+    ob = Obstacle.from_mesh(box.vertices, box.triangles)
+    seg = rng.uniform([-150, -150, -100], [150, 150, 150], (300, 2, 3))
+    bound = ob.surface_lower_bounds(seg)
+    tri = box.vertices[box.triangles]
+    exact = np.array([segment_triangle_distance(a, b, tri).min() for a, b in seg])
+    assert np.all(bound <= exact + 1e-9) and np.all(exact - bound < 25.0)
+    capped = ob.surface_lower_bounds(seg, upto=30.0)            # the same below 30 mm, ≥ 30 above
+    assert np.allclose(capped[bound < 30.0], bound[bound < 30.0]) and np.all(capped[bound >= 30.0] >= 30.0)
+    assert ob.surface_lower_bounds(np.array([[[0, 0, -50.0], [0, 0, 80.0]]]))[0] == 0.0
+    inside = np.array([[[-10, 0, 12.0], [10, 0, 12.0]]])
+    assert ob.surface_lower_bounds(inside)[0] > 0
+    assert ob.within(inside, 5.0)[0] and not ob.within(inside, 5.0, surface_only=True)[0]

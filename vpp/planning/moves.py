@@ -146,6 +146,16 @@ def _first_failure(robot, part, qs: np.ndarray, offset: int, n_all: int) -> tupl
         stride = max(1, int(math.ceil(robot.link_clearance_mm / STEP_MM)) - 1)
         k = offset + np.arange(n)
         near_links &= (k % stride == 0) | (k == n_all - 1)
+        # of those, the links whose surface bound (one k-d tree query for all) does not clear them:
+        # only they are decided exactly. A move from a pose clear of the part whose links never
+        # come within their clearance of its surface never enters it either: no inside test here.
+        idx = np.flatnonzero(near_links)
+        dist = LINK_RADII_MM + robot.link_clearance_mm
+        exact = np.zeros((n, 6), bool)
+        if len(idx):
+            bound = robot.obstacle.surface_lower_bounds(seg[idx].reshape(-1, 2, 3), upto=float(dist.max())).reshape(-1, 6)
+            exact[idx] = bound < dist
+        near_links = exact.any(axis=1)
     near_body = np.zeros(n, bool)
     if part is not None and part.n_triangles:
         T_ps = T_part_base @ T_bs
@@ -154,7 +164,8 @@ def _first_failure(robot, part, qs: np.ndarray, offset: int, n_all: int) -> tupl
         near_body = np.all((pts.min(axis=1) <= hi) & (pts.max(axis=1) >= lo), axis=1)
     for i in np.flatnonzero((near_links | near_body)[:first]):
         if near_links[i]:
-            hit = robot.obstacle.within(seg[i], LINK_RADII_MM + robot.link_clearance_mm)
+            hit = np.zeros(6, bool)
+            hit[exact[i]] = robot.obstacle.within(seg[i][exact[i]], dist[exact[i]], surface_only=True)
             if hit.any():
                 return int(i), "part: " + ", ".join(nm for nm, h in zip(LINK_NAMES, hit) if h)
         if near_body[i] and body_collides(part, T_part_base @ T_bs[i], table_z=None):

@@ -481,9 +481,32 @@ class Obstacle:
             raise ValueError(f"Obstacle.from_points: points must have shape (N, 3), got {p.shape}")
         return cls(np.repeat(p[:, None], 3, axis=1), solid=False)
 
-    def within(self, segments: np.ndarray, distances) -> np.ndarray:
+    def surface_lower_bounds(self, segments: np.ndarray, upto: float | None = None) -> np.ndarray:
+        """(K,) lower bounds (mm) on the distances from segments (K, 2, 3) to every triangle, in
+        one k-d tree query per group for all of them: with M + 1 points along each, spaced
+        h ≤ :data:`_AXIS_STEP_MM`, every point of a segment lies within h/2 of one, which lies d
+        from its nearest barycentre of a group of radius ≤ R, so no triangle of the group is
+        nearer than d − R − h/2. ∞ without triangles. (A bound, not the distance: where it is
+        under a clearance, :meth:`within` decides exactly.) ``upto``: bounds of ``upto`` or more
+        may read ∞ (the trees then stop searching there: far faster for segments far away)."""
+        seg = np.asarray(segments, float).reshape(-1, 2, 3)
+        if not self.n or not len(seg):
+            return np.full(len(seg), np.inf)
+        length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+        m = max(1, int(np.ceil(length.max() / _AXIS_STEP_MM)))
+        t = np.linspace(0.0, 1.0, m + 1)[None, :, None]
+        pts = (seg[:, :1] + t * (seg[:, 1:] - seg[:, :1])).reshape(-1, 3)
+        out = np.full(len(seg), np.inf)
+        for tree, R, _ in self._groups:
+            cut = np.inf if upto is None else float(upto) + R + _AXIS_STEP_MM
+            d, _ = tree.query(pts, k=1, distance_upper_bound=cut)
+            out = np.minimum(out, d.reshape(len(seg), m + 1).min(axis=1) - R - length / m / 2)
+        return np.maximum(out, 0.0)
+
+    def within(self, segments: np.ndarray, distances, surface_only: bool = False) -> np.ndarray:
         """(K,) bool: some triangle or point is nearer than ``distances[k]`` (mm) to segment k of
-        ``segments`` (K, 2, 3) (in this obstacle's frame)."""
+        ``segments`` (K, 2, 3) (in this obstacle's frame), or, unless ``surface_only``, the
+        segment lies inside the solid."""
         seg = np.asarray(segments, float)
         D = np.broadcast_to(np.asarray(distances, float), (len(seg),))
         out = np.zeros(len(seg), bool)
@@ -503,7 +526,7 @@ class Obstacle:
                     out[k] = True
                     break
             else:       # clear of the surface: wholly outside, or wholly inside the solid
-                out[k] = bool(self.contains(p0[None])[0])
+                out[k] = not surface_only and bool(self.contains(p0[None])[0])
         return out
 
 
