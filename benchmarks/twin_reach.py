@@ -28,7 +28,7 @@ from vpp.coverage.label import label_recording
 from vpp.coverage.visibility import visible
 from vpp.planning.candidates import generate_candidates
 from vpp.planning.plan import face_requirements
-from vpp.planning.reach import Robot
+from vpp.planning.reach import Robot, default_placement
 from vpp.planning.roi import load_roi
 from vpp.simulation.part import load_part
 from vpp.simulation.scanner import Scanner
@@ -87,7 +87,9 @@ def main() -> None:
     for c in cands:
         views.setdefault(c.view, []).append(c)
     order = sorted(views)
-    ok, _ = Robot().reachable([views[v][0].T_part_scanner for v in order])
+    # the robot as the planner has it: placed as `vpp plan` places the part, its links kept clear of it
+    robot = Robot(default_placement(part.vertices)).avoiding(part)
+    ok, _ = robot.reachable([views[v][0].T_part_scanner for v in order])
     views = {v: views[v] for v, o in zip(order, ok) if o}
     chosen = greedy_views(part, scanner, views, faces, args.views)
     covered = np.zeros(part.n_triangles, bool)
