@@ -111,3 +111,16 @@ def test_a_move_blocked_whatever_the_next_pose_does_is_cleared_from_the_start_po
     assert joints[0][4] == pytest.approx(q0[4] + 2 * math.pi) and np.allclose(joints[0], joints[1])
     assert np.allclose(joints[2], q1) and np.abs(fk(joints[0]) - fk(q0)).max() < 1e-9
     assert check_move(robot, None, joints[1], joints[2]).clear
+
+
+def test_a_blocked_move_is_a_warning_naming_it():
+    from vpp.planning.moves import blocked_note
+
+    clear = {"from": 0, "to": 1, "robot_poses": [1, 2], "clear": True, "samples": 10}
+    via = {"from": 1, "to": 2, "robot_poses": [2, 3], "clear": False, "samples": 10, "blocked_at": 0.3,
+           "by": "table", "via": True}
+    stuck = {"from": 2, "to": 3, "robot_poses": [3, 4], "clear": False, "samples": 10, "blocked_at": 0.05,
+             "by": "part: shoulder", "via": False}
+    assert blocked_note([clear, via]) is None and blocked_note([]) is None
+    note = blocked_note([clear, via, stuck])
+    assert note.startswith("1 of the 3 moves") and "3→4 (part: shoulder at 5% of the way)" in note

@@ -343,6 +343,18 @@ def _restart(robot, part, joints: list[np.ndarray], moves: list[dict], row: dict
             return
 
 
+def blocked_note(moves: list[dict]) -> str | None:
+    """The plan's warning where some move between its poses stays blocked (what, where), else
+    None: whoever programs the robot must route those moves by hand."""
+    blocked = [m for m in moves or [] if not m["clear"] and not m.get("via")]
+    if not blocked:
+        return None
+    return (f"{len(blocked)} of the {len(moves)} moves between poses found no clear joint move: "
+            + ", ".join(f"{_pair(m)} ({m['by']} at {m['blocked_at']:.0%} of the way)" for m in blocked)
+            + " (robot poses in scanning order); route them by hand, or plan with the part placed elsewhere "
+            "(--part-in-base, --part-yaw)")
+
+
 def _pair(m: dict) -> str:
     a, b = m.get("robot_poses", (m["from"] + 1, m["to"] + 1))
     return f"{a}→{b}"

@@ -545,17 +545,18 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
             poses = refined
         else:
             say("refinement lost a face requirement: kept the unrefined poses")
-    moves = None
+    moves, stuck = None, None
     if robot is not None and poses and all(q.joints_deg is not None for q in poses):
         # each pose's joints nearest the previous pose's (whole turns of the ±360° joints), then
         # the moves between them checked, a blocked one tried with the next pose's other joints
-        from vpp.planning.moves import moves_summary, plan_moves
+        from vpp.planning.moves import blocked_note, moves_summary, plan_moves
 
         chained = robot.chain([np.radians(q.joints_deg) for q in poses])
         chained, moves = plan_moves(robot, part, chained)
         poses = [replace(q, joints_deg=np.degrees(c).tolist()) for q, c in zip(poses, chained)]
         if moves:
             say(f"moves: {moves_summary(moves)}")
+        stuck = blocked_note(moves)
     # the learned model's calibrated probabilities of the final poses: for the report and the
     # check on setups of other draws
     if poses:
@@ -657,8 +658,8 @@ def plan(part: Part, roi, scanner: Scanner | None = None, coverage: str = "simul
         if moves is not None:
             # the moves between consecutive poses, checked for collisions (vpp.planning.moves)
             solver["moves"] = moves
-    if coarse or mount:
-        solver["warnings"] = [w for w in (coarse, mount) if w]
+    if coarse or mount or stuck:
+        solver["warnings"] = [w for w in (coarse, mount, stuck) if w]
     if coverage == "fov":
         # FOV-only counts every visible triangle acquired; where the simulation of the same poses
         # acquires much less (glossy metal seen at the wrong angle or exposure), say so
