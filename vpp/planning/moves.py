@@ -41,7 +41,7 @@ import numpy as np
 
 from vpp.planning.reach import (LINK_NAMES, LINK_RADII_MM, Q_HOME, SELF_CLEARANCE_MM, SELF_PAIRS, TABLE_CLEARANCE_MM,
                                 UR5E_A_MM, UR5E_D_MM, UR5E_LIMITS, UR5E_SHOULDER_OFFSET_MM, _inv,
-                                joint_frames, link_segments, self_gaps_batch, table_gaps)
+                                joint_frames, segments_of_frames, self_gaps_of, table_gaps_of)
 
 #: No point of the arm or the scanner travels more than this between two samples of a move (mm):
 #: half the smallest clearance the samples are held to (the arm against itself, 5 mm), so that two
@@ -111,19 +111,20 @@ def _first_failure(robot, part, qs: np.ndarray, offset: int, n_all: int) -> tupl
 
     T_fs = robot.T_flange_scanner
     n = len(qs)
+    F = joint_frames(qs)                        # the frames and links of every sample, once
+    links = segments_of_frames(F)
     fails = np.zeros(n, bool)
     why = np.full(n, None, object)
-    low = table_gaps(qs).min(axis=1) < TABLE_CLEARANCE_MM
+    low = table_gaps_of(links).min(axis=1) < TABLE_CLEARANCE_MM
     fails |= low
     why[low] = "table"
     if robot.self_clearance_mm is not None:
-        gaps = self_gaps_batch(qs, T_fs)
+        gaps = self_gaps_of(F, links, T_fs)
         folded = gaps.min(axis=1) < robot.self_clearance_mm
         for i in np.flatnonzero(folded & ~fails):
             a, b = SELF_PAIRS[int(np.argmin(gaps[i]))]
             why[i] = f"self: {a} / {b}"
         fails |= folded
-    F = joint_frames(qs)
     T_bs = F[:, 5] @ T_fs                                           # the scanner in the base frame
     corner_z = np.einsum("nj,kj->nk", T_bs[:, 2, :3], corners) + T_bs[:, 2, 3:4]
     sunk = (corner_z.min(axis=1) < BODY_TABLE_MARGIN_MM) & ~fails
@@ -137,7 +138,7 @@ def _first_failure(robot, part, qs: np.ndarray, offset: int, n_all: int) -> tupl
     if robot.obstacle is not None and robot.obstacle.n:
         # a link whose axis's bounding box, grown by its radius and clearance, misses the part's
         # bounding box is farther than that from every point of the part
-        seg = link_segments(qs) @ T_part_base[:3, :3].T + T_part_base[:3, 3]      # (n, 6, 2, 3)
+        seg = links @ T_part_base[:3, :3].T + T_part_base[:3, 3]                  # (n, 6, 2, 3)
         grow = (LINK_RADII_MM + robot.link_clearance_mm + 1.0)[None, :, None]
         near_links = np.all((seg.min(axis=2) - grow <= robot.obstacle.hi)
                             & (seg.max(axis=2) + grow >= robot.obstacle.lo), axis=2).any(axis=1)
@@ -211,6 +212,17 @@ def representatives(q: np.ndarray, ref: np.ndarray, limits: np.ndarray = UR5E_LI
     return [grid[i] for i in order]
 
 
+def _same_angles(a: np.ndarray, b: np.ndarray) -> bool:
+    """Every joint of a and b the same angle (whole turns apart at most)."""
+    return bool(np.abs(np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b))))).max() < 1e-6)
+
+
+def _changed(alt: np.ndarray, q: np.ndarray) -> dict:
+    """How ``alt`` differs from ``q`` for a move's row: ``turned`` (the joints, 1–6, that
+    differ) and ``other_branch`` (not the same angles: another IK branch, not whole turns)."""
+    return {"turned": [k + 1 for k in range(6) if abs(alt[k] - q[k]) > 1e-6], "other_branch": not _same_angles(alt, q)}
+
+
 def alternatives(q: np.ndarray, ref: np.ndarray, limits: np.ndarray = UR5E_LIMITS) -> list[np.ndarray]:
     """Other joint vectors that put the flange where q does: q's other representatives
     (:func:`representatives`) and those of the UR's other analytic branches (shoulder, elbow,
@@ -223,7 +235,7 @@ def alternatives(q: np.ndarray, ref: np.ndarray, limits: np.ndarray = UR5E_LIMIT
     T = fk(q)
     found = representatives(q, ref, limits)[1:]
     for b in analytic_ik(T):
-        if np.abs(np.angle(np.exp(1j * (b - q)))).max() < 1e-6:
+        if _same_angles(b, q):
             continue
         dp, dr = pose_error(fk(b), T)
         if dp > 1e-6 or dr > 1e-6:
@@ -270,14 +282,10 @@ def plan_moves(robot, part, joints: list[np.ndarray]) -> tuple[list[np.ndarray],
             for alt in alternatives(q1, q0, robot.limits)[:MAX_ALTERNATIVES]:
                 m_alt = check_move(robot, part, q0, alt)
                 if m_alt.clear:
-                    turned = [k + 1 for k in range(6) if abs(alt[k] - q1[k]) > 1e-6]
-                    row.update(clear=True, turned=turned, samples=m_alt.samples)
-                    row["other_branch"] = bool(np.abs(np.angle(np.exp(1j * (alt - q1)))).max() > 1e-6)
+                    row.update(clear=True, samples=m_alt.samples, **_changed(alt, q1))
                     # every later exposure of the same pose keeps the same joints
-                    k = j
-                    while k < len(out_joints) and np.allclose(out_joints[k], q1, atol=1e-9):
+                    for k in _same_run(out_joints, j, +1):
                         out_joints[k] = alt.copy()
-                        k += 1
                     break
             else:
                 # through the start's via posture, the end's, or both in turn
@@ -337,9 +345,7 @@ def _restart(robot, part, joints: list[np.ndarray], moves: list[dict], row: dict
                     moves[-1].pop(key, None)
                 moves[-1].update(clear=True, samples=into.samples, revised=True)
             row.pop("via", None)
-            row.update(clear=True, samples=m.samples, start_changed=True,
-                       other_branch=bool(np.abs(np.angle(np.exp(1j * (alt1 - q1)))).max() > 1e-6),
-                       turned=[k + 1 for k in range(6) if abs(alt1[k] - q1[k]) > 1e-6])
+            row.update(clear=True, samples=m.samples, start_changed=True, **_changed(alt1, q1))
             return
 
 

@@ -117,7 +117,12 @@ def table_gaps(q: np.ndarray) -> np.ndarray:
     """(6,) heights (mm) of the lowest point of each link capsule of :data:`LINKS` above the
     table z = 0: its axis's lower end less its radius (a capsule's lowest point lies below the
     lower end of its axis)."""
-    return link_segments(q)[..., 2].min(axis=-1) - LINK_RADII_MM
+    return table_gaps_of(link_segments(q))
+
+
+def table_gaps_of(segments: np.ndarray) -> np.ndarray:
+    """:func:`table_gaps` from the link segments (:func:`link_segments`) already computed."""
+    return segments[..., 2].min(axis=-1) - LINK_RADII_MM
 
 
 def clear_of_table(q: np.ndarray, clearance_mm: float = TABLE_CLEARANCE_MM) -> bool:
@@ -198,7 +203,11 @@ def link_segments(q: np.ndarray) -> np.ndarray:
     Not modelled: the base (fixed, below the shoulder), wrist 3 (P5 to the flange P6, inside the
     scanner's mount) and the scanner, whose body the candidates check.
     """
-    F = joint_frames(np.asarray(q, float))
+    return segments_of_frames(joint_frames(np.asarray(q, float)))
+
+
+def segments_of_frames(F: np.ndarray) -> np.ndarray:
+    """:func:`link_segments` from the DH frames (:func:`joint_frames`) already computed."""
     P = [F[..., i, :3, 3] for i in range(5)]          # P[0] = P1 ... P[4] = P5
     z1 = F[..., 0, :3, 2]
     s, e = UR5E_SHOULDER_OFFSET_MM * z1, UR5E_ELBOW_OFFSET_MM * z1
@@ -293,18 +302,23 @@ def mount_overlap(T_flange_scanner: np.ndarray | None = None) -> float:
 def self_gaps_batch(qs: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> np.ndarray:
     """(N, len(:data:`SELF_PAIRS`)) gaps of :func:`self_gaps` for N configurations (N, 6), in the
     order of :data:`SELF_PAIRS`."""
+    F = joint_frames(np.asarray(qs, float).reshape(-1, 6))          # (N, 6, 4, 4)
+    return self_gaps_of(F, segments_of_frames(F), T_flange_scanner)
+
+
+def self_gaps_of(F: np.ndarray, links: np.ndarray, T_flange_scanner: np.ndarray | None = None) -> np.ndarray:
+    """:func:`self_gaps_batch` from the DH frames F (N, 6, 4, 4) and link segments (N, 6, 2, 3)
+    already computed."""
     from vpp.planning.candidates import BODY_MAX, BODY_MIN
 
-    qs = np.asarray(qs, float).reshape(-1, 6)
-    F = joint_frames(qs)                                         # (N, 6, 4, 4)
-    links = link_segments(qs)                                    # (N, 6, 2, 3)
-    seg = {n: links[:, i] for i, n in enumerate(LINK_NAMES)}
-    seg["base"] = np.broadcast_to(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, UR5E_D_MM[0]]]), (len(qs), 2, 3))
+    n = len(F)
+    seg = {name: links[:, i] for i, name in enumerate(LINK_NAMES)}
+    seg["base"] = np.broadcast_to(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, UR5E_D_MM[0]]]), (n, 2, 3))
     radius = dict(zip(LINK_NAMES, LINK_RADII_MM)) | {"base": BASE_RADIUS_MM}
     T_fs = DEFAULT_T_FLANGE_SCANNER if T_flange_scanner is None else np.asarray(T_flange_scanner, float)
     T_bs = F[:, 5] @ T_fs                                        # scanner in the base frame
     R, t = T_bs[:, :3, :3], T_bs[:, :3, 3]
-    out = np.empty((len(qs), len(SELF_PAIRS)))
+    out = np.empty((n, len(SELF_PAIRS)))
     for k, (a, b) in enumerate(SELF_PAIRS):
         if a == "scanner":                                       # base → scanner frame: Rᵀ (x − t)
             s = np.einsum("nji,nkj->nki", R, seg[b] - t[:, None])
