@@ -22,6 +22,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
@@ -37,7 +39,7 @@ def main() -> None:
         ap.error("give plan.json / FTR JSON pairs, and the vpp plan arguments after --")
     from setcover_search import capture
 
-    from vpp.planning.setcover import group_coverage
+    from vpp.planning.setcover import _headroom_share, group_coverage
 
     A, areas, groups, _ = capture(plan_args)
     reach = group_coverage(A, areas, groups, range(A.shape[0]))
@@ -52,7 +54,8 @@ def main() -> None:
         for g, face in enumerate(sorted(int(f) for f in faces)):
             req = groups[g][1]
             have = float(predicted[str(face)])
-            share = (have - req) / (reach[g] - req) if reach[g] - req > 1e-9 else 1.0
+            # the planner's own share (setcover.headroom's), of the plan's predicted coverage
+            share = float(_headroom_share(np.array([have]), np.array([req]), reach[g:g + 1])[0])
             rows.append({"plan": plan_path, "face": face, "required": req, "predicted": have,
                          "reach": float(reach[g]), "headroom": share, "met": faces[str(face)]["met"],
                          "least": faces[str(face)]["min"]})
