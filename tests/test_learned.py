@@ -450,3 +450,77 @@ def test_prediction_notes_faces_the_model_calls_covered_far_above_the_nominal_si
     nominal_most = vis & ~((box.face_ids == 1) & (box.barycentres[:, 0] < -20))
     s = prediction_summary(box, cfg, vis, prob, cov, nominal=nominal_most)
     assert 0.0 < 1 - s["faces"]["1"]["nominal_covered_share"] < 0.3 and s["notes"] == []
+
+
+def test_simulated_decoding_with_terms_is_added_to_a_dataset_and_read_by_group_6(tiny, tmp_path):
+    """``vpp dataset --terms``: the scans also carry what the simulation with the terms decodes
+    (here inter-reflection), added to finished scans without making them again, the same bits as
+    a scan made with the terms from the start and as prediction's own simulation; a group-6 model
+    trained on it keeps the terms and prediction simulates with them; the evaluation has it as a
+    baseline; scans without it, or with other terms, are refused by name."""
+    import shutil
+
+    from vpp.coverage.dataset import make_scan
+    from vpp.coverage.features import features_exposures
+    from vpp.coverage.net import load_checkpoint
+    from vpp.coverage.predict import nominal_decoded, predict_exposures, predict_features
+    from vpp.coverage.train import SIMULATED, evaluate, train
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+
+    out, files = tiny
+    ds = tmp_path / "ds"
+    shutil.copytree(out, ds)
+    terms = [{"type": "interreflection", "samples": 2}]
+    kw = dict(n_poses=4, exposures_us=(300.0,), scale=0.5, edge_length=4.0, seed=2)
+    said: list[str] = []
+    added = build_dataset([EXAMPLES / "stair" / "part.step"], ds, small_scanner(), terms=terms, progress=said.append, **kw)
+    assert [Path(f).name for f in added] == [Path(f).name for f in files]
+    assert any(f"{len(files)} to add the simulated baseline to" in s for s in said)
+    assert json.loads((ds / "dataset.json").read_text())["simulated_terms"][0]["samples"] == 2
+    part = load_part(Path(files[0]).parent / "mesh.ply")
+    differs = 0
+    for f, g in zip(files, added):
+        a, b = load_scan(f), load_scan(g)
+        assert np.array_equal(a["labels"], b["labels"]) and np.array_equal(a["features"], b["features"])
+        cfg = ScanConfig(b["T_part_scanner"], float(b["exposure_us"]))
+        sim = nominal_decoded(part, small_scanner(), cfg, [cfg.exposure_us], b["triangles"], b["meta"]["seed"], 0.5,
+                              json.loads(str(b["simulated_terms"])))
+        assert np.array_equal(sim[0].astype(bool), b["simulated"])      # what prediction simulates
+        differs += int((b["simulated"] != b["nominal"]).sum())
+    assert differs > 0                      # the inter-reflection changes what is decoded
+    # a scan made with the terms from the start: the same bits as the one they were added to
+    b = load_scan(added[0])
+    fresh = make_scan(part, small_scanner(), ScanConfig(b["T_part_scanner"], float(b["exposure_us"])),
+                      b["meta"]["seed"], 0.5, terms=json.loads(str(b["simulated_terms"])))
+    assert np.array_equal(fresh["simulated"], b["simulated"])
+    # resumed with the same terms, or without: nothing made or added; with other terms: refused
+    stamp = {f: Path(f).stat().st_mtime_ns for f in added}
+    said.clear()
+    build_dataset([EXAMPLES / "stair" / "part.step"], ds, small_scanner(), terms=terms, progress=said.append, **kw)
+    build_dataset([EXAMPLES / "stair" / "part.step"], ds, small_scanner(), **kw)
+    assert stamp == {f: Path(f).stat().st_mtime_ns for f in added}
+    assert any("0 to make with" in s for s in said)
+    with pytest.raises(VppError, match="other terms"):
+        build_dataset([EXAMPLES / "stair" / "part.step"], ds, small_scanner(), terms=[{"type": "interreflection"}], **kw)
+    # group 6 on the simulated decoding
+    model = tmp_path / "g6s.pt"
+    train(added, model, m=4, depth=3, voxel_size=1.5, group=6, decode="simulated", epochs=1, lr=1e-3, batch=2,
+          seed=0, nominal_scale=0.5)
+    ck = load_checkpoint(model)
+    assert ck.meta["decode_terms"] == json.loads(str(b["simulated_terms"]))
+    cfg = ScanConfig(b["T_part_scanner"], float(b["exposure_us"]))
+    (vis, prob, _), = predict_exposures(part, small_scanner(), cfg, [cfg.exposure_us], ck, seed=b["meta"]["seed"])
+    fs = features_exposures(part, small_scanner(), cfg, [cfg.exposure_us], seed=b["meta"]["seed"])
+    assert np.allclose(predict_features(fs, ck, part.n_triangles, b["simulated"][None].astype(float))[0][1], prob)
+    report = evaluate(model, added)
+    assert SIMULATED in report and report["simulated_terms"] == ck.meta["decode_terms"]
+    assert report[SIMULATED]["fbeta"] != report["nominal simulation"]["fbeta"] or differs == 0
+    with pytest.raises(VppError, match=f"{Path(files[0]).name}: this scan has no simulated decoding"):
+        train(files, tmp_path / "no.pt", group=6, decode="simulated", epochs=1)
+    with pytest.raises(ValueError, match="group 6"):
+        train(added, tmp_path / "no.pt", group=5, decode="simulated", epochs=1)
+    from vpp.cli import main
+
+    assert main(["train", str(ds), "--out", str(tmp_path / "bad.pt"), "--decode", "simulated", "-q"]) == 2
+    assert not (tmp_path / "bad.pt").exists()

@@ -437,6 +437,13 @@ def cmd_dataset(args) -> int:
     for p in args.parts:
         if not Path(p).is_file():
             raise VppErrorArg(f"{p}: file not found")
+    terms = None
+    if args.terms:
+        from vpp.simulation.terms import load_terms
+
+        terms = load_terms(args.terms)
+        if not terms:
+            raise VppErrorArg(f"{args.terms}: no physics term in it (the nominal simulation is in every scan already)")
     if args.recordings:
         from vpp.coverage.dataset import recordings_dataset
         from vpp.outdir import staged_output
@@ -449,16 +456,16 @@ def cmd_dataset(args) -> int:
         out = Path(args.out)
         if out.exists():  # resuming: finished files are kept, a failure leaves none half-written
             files = recordings_dataset(args.parts[0], recordings, out, scanner, seed=args.seed, scale=args.scale,
-                                       edge_length=args.edge_length, progress=say)
+                                       edge_length=args.edge_length, terms=terms, progress=say)
         else:  # a new folder appears only whole
             with staged_output(out) as stage:
                 files = recordings_dataset(args.parts[0], recordings, stage, scanner, seed=args.seed,
-                                           scale=args.scale, edge_length=args.edge_length, progress=say)
+                                           scale=args.scale, edge_length=args.edge_length, terms=terms, progress=say)
         print(f"{len(files)} scans of recordings in {args.out}")
         return 0
     files = build_dataset(args.parts, args.out, scanner, n_poses=args.poses, exposures_us=args.exposures,
                           seed=args.seed, scale=args.scale, edge_length=args.edge_length,
-                          workers=args.workers, one_setup=args.one_setup, progress=say)
+                          workers=args.workers, one_setup=args.one_setup, terms=terms, progress=say)
     print(f"{len(files)} scans in {args.out}")
     return 0
 
@@ -487,13 +494,15 @@ def cmd_train(args) -> int:
     say = _progress(args.quiet)
     if not args.nominal_scale > 0:
         raise ConfigError(f"--nominal-scale must be > 0, got {args.nominal_scale}")
+    if args.decode != "nominal" and args.group != 6:
+        raise VppErrorArg(f"--decode {args.decode} is what --group 6 reads; group {args.group} reads no decoding")
     files = _scan_files(args.datasets)
     val = _scan_files(args.val) if args.val else None
     out = Path(args.out)
     hist = train(files, out, val, model_type=args.type, m=args.m, depth=args.depth, voxel_size=args.voxel_size,
                  group=args.group, epochs=args.epochs, lr=args.lr, batch=args.batch, patience=args.patience,
                  seed=args.seed, calibrate=args.calibrate_threshold, centre_points=args.centre_points,
-                 nominal_scale=args.nominal_scale, progress=say)
+                 nominal_scale=args.nominal_scale, decode=args.decode, progress=say)
     out.with_suffix(".history.json").write_text(json.dumps(hist, indent=2) + "\n")
     print(f"best validation Fβ {hist['best_val_fbeta']:.3f} at epoch {hist['best_epoch']}; wrote {out}")
     if hist["best_val_fbeta"] < 0.1:
@@ -795,6 +804,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--one-setup", action="store_true",
                    help="one twin setup per part (materials, tool marks, fixtures, room, optics shared by its "
                         "scans, as when one physical part is scanned); default: each scan draws its own")
+    p.add_argument("--terms", default=None, metavar="F",
+                   help="terms.json: each scan also carries what the simulation with these physics terms "
+                        "decodes (a baseline in vpp evaluate, the input of vpp train --group 6 --decode "
+                        "simulated); added to the finished scans of a dataset made without")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_dataset)
 
@@ -812,6 +825,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nominal-scale", type=float, default=0.25,
                    help="group 6: the image scale of the training scans' nominal simulation (their vpp dataset "
                         "--scale), at which prediction simulates (default 0.25)")
+    p.add_argument("--decode", choices=("nominal", "simulated"), default="nominal",
+                   help="group 6: the nominal simulation's decoding (default), or the scans' simulated one (vpp "
+                        "dataset --terms; the model keeps the terms and prediction simulates with them)")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (paper 1e-4)")
     p.add_argument("--batch", type=int, default=8)

@@ -10,7 +10,11 @@ per pose. For each scan:
 - the *reality* recording from the reality twin (:class:`vpp.simulation.twin.RealityTwin`, its
   nuisance drawn from the scan's seed) and its labels (ICP, then ε_d = 0.3 mm, paper eq. 2);
 - the baselines' per-triangle answers that need the scene: HPR and the nominal simulation's own
-  coverage.
+  coverage;
+- with ``terms`` (``vpp dataset --terms F``), what the simulation with those physics terms
+  switched on decodes (``simulated``, e.g. the nominal scanner with inter-reflection): a baseline
+  of its own and the input of a ``vpp train --group 6 --decode simulated`` model. A re-run with
+  ``--terms`` adds it to the finished scans that lack it, without making them again.
 
 One compressed ``.npz`` per scan (``<part>/scan_PPP_E.npz``): written to a temporary name and
 renamed, so that an interrupted run never leaves a half-written scan and a re-run skips finished
@@ -63,22 +67,43 @@ def scan_seed(seed: int, part_name: str, pose: int, exposure: int) -> int:
 
 
 def make_scan(part: Part, scanner: Scanner, config: ScanConfig, seed: int, scale: float = 0.5,
-              setup_seed: int | None = None) -> dict:
+              setup_seed: int | None = None, terms: list[dict] | None = None) -> dict:
     """Features, labels and baselines of one scan (arrays over the visible triangles); with
-    ``setup_seed`` the twin's setup comes from it (``RealityTwin(setup_seed=...)``)."""
+    ``setup_seed`` the twin's setup comes from it (``RealityTwin(setup_seed=...)``); with
+    ``terms`` also :func:`simulated_arrays`."""
     from vpp.simulation.twin import RealityTwin
 
     twin = RealityTwin(scanner, seed=seed, scale=scale, setup_seed=setup_seed)
     rec = twin.scan(part, config).recording(twin.describe())
-    return scan_of_recording(part, scanner, rec, seed, scale, {"twin": twin.describe()}, strict=False)
+    return scan_of_recording(part, scanner, rec, seed, scale, {"twin": twin.describe()}, strict=False, terms=terms)
+
+
+def simulated_arrays(part: Part, scanner: Scanner, config: ScanConfig, triangles: np.ndarray, terms: list[dict],
+                     seed: int, scale: float) -> dict:
+    """``simulated``: (N,) bool, where the virtual scanner with ``terms`` switched on (nominal
+    materials, the sensor's noise, images at ``scale``, seeded by the scan's ``seed`` as the
+    nominal baseline is) decodes and triangulates a point on ``triangles[n]``; and
+    ``simulated_terms``, the terms as JSON (each with all its parameters)."""
+    from vpp.coverage.label import covered_triangles
+    from vpp.simulation.terms import make_term
+    from vpp.simulation.virtual import VirtualScanner
+
+    built = [make_term(t, "--terms") for t in terms]
+    scan = VirtualScanner(scanner, built, seed=seed, scale=scale).scan(part, config)
+    mask = np.zeros(part.n_triangles, bool)
+    mask[triangles] = True
+    cov = covered_triangles(part, config.to_part(scan.points), mask=mask)
+    return {"simulated": np.asarray(cov, bool)[triangles],
+            "simulated_terms": np.array(json.dumps([t.to_dict() for t in built], sort_keys=True))}
 
 
 def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: float = 0.5, meta: dict | None = None,
-                      strict: bool = True) -> dict:
+                      strict: bool = True, terms: list[dict] | None = None) -> dict:
     """:func:`make_scan`'s arrays for a recording made elsewhere (a real scanner, another
     renderer): the features of its nominal configuration, its labels (ICP from the nominal pose,
-    then ε_d), the baselines (nominal simulation at ``scale``, HPR). ``strict``: a recording
-    that does not overlap the part is an error (:class:`vpp.errors.RecordingError`)."""
+    then ε_d), the baselines (nominal simulation at ``scale``, HPR; with ``terms``, the
+    simulation with them, :func:`simulated_arrays`). ``strict``: a recording that does not
+    overlap the part is an error (:class:`vpp.errors.RecordingError`)."""
     from vpp.coverage.features import features
     from vpp.coverage.label import covered_triangles, label_recording
     from vpp.coverage.visibility import hpr_visible
@@ -108,6 +133,7 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
             raise RecordingError(f"{rec.source}: after registration its points cover none of the part's visible "
                                  f"triangles, {found}: a recording of another part, or at another pose?")
     hpr = hpr_visible(part, scanner, config)
+    extra = simulated_arrays(part, scanner, config, tri, terms, seed, scale) if terms else {}
     return {
         "triangles": tri.astype(np.int32),
         "features": feats.values.astype(np.float32),
@@ -119,11 +145,12 @@ def scan_of_recording(part: Part, scanner: Scanner, rec, seed: int = 0, scale: f
         "meta": np.array(json.dumps({"seed": seed, **(meta or {}),
                                      "icp_translation_mm": reg.translation_mm if reg else None,
                                      "points": int(len(rec.points))})),
+        **extra,
     }
 
 
 def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path, scanner: Scanner | None = None,
-                       seed: int = 0, scale: float = 0.5, edge_length: float = 1.0,
+                       seed: int = 0, scale: float = 0.5, edge_length: float = 1.0, terms=None,
                        progress: Callable[[str], None] | None = None) -> list[str]:
     """Scan files (``<out>/<part>/scan_<recording folder>.npz``, as :func:`build_dataset` writes them)
     of recordings made elsewhere (:class:`vpp.simulation.recording.Recording`, e.g. from
@@ -132,6 +159,7 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
     :class:`vpp.errors.RecordingError` naming it, and leaves no file for it."""
     scanner = scanner or Scanner.preset()
     say = progress or (lambda m: None)
+    terms = _canonical_terms(terms)
     part = _part(str(part_path), edge_length)
     check_recordings_first(part, scanner, recordings)
     folder = _part_folder(Path(out), part)
@@ -148,7 +176,9 @@ def recordings_dataset(part_path: str | Path, recordings: list, out: str | Path,
             target.unlink()
         if not target.exists():
             _save_scan(scan_of_recording(part, scanner, rec, seed, scale,
-                                         {"recording": str(rec.source), "recording_key": key}), target)
+                                         {"recording": str(rec.source), "recording_key": key}, terms=terms), target)
+        elif terms and _needs_simulated(target, json.dumps(terms, sort_keys=True)):
+            _add_simulated(part, scanner, target, terms, scale)
         done.append(str(target))
         say(f"[{i}/{len(recordings)}] {name} ({(time.perf_counter() - start) / i:.1f} s per recording)")
     return done
@@ -203,6 +233,8 @@ class ScanTask:
     path: str
     scanner: dict
     setup_seed: int | None = None
+    terms: tuple | None = None      # dicts of the simulated baseline's terms
+    add_only: bool = False          # the scan is made: add its simulated baseline alone
 
 
 _PARTS: dict[tuple, Part] = {}
@@ -218,9 +250,38 @@ def _part(path: str, edge_length: float) -> Part:
 def _run(task: ScanTask) -> str:
     part = _part(task.part_path, task.edge_length)
     scanner = Scanner.from_dict(task.scanner)
-    data = make_scan(part, scanner, ScanConfig(task.T, task.exposure_us), task.seed, task.scale, task.setup_seed)
+    terms = list(task.terms) if task.terms else None
+    if task.add_only:
+        _add_simulated(part, scanner, task.path, terms, task.scale)
+        return task.path
+    data = make_scan(part, scanner, ScanConfig(task.T, task.exposure_us), task.seed, task.scale, task.setup_seed,
+                     terms=terms)
     _save_scan(data, task.path)
     return task.path
+
+
+def _add_simulated(part: Part, scanner: Scanner, path: str | Path, terms: list[dict], scale: float) -> None:
+    """Add :func:`simulated_arrays` to a finished scan file (rewritten whole, as it was written)."""
+    data = dict(np.load(path, allow_pickle=False))
+    seed = int(json.loads(str(data["meta"]))["seed"])
+    config = ScanConfig(data["T_part_scanner"], float(data["exposure_us"]))
+    data.update(simulated_arrays(part, scanner, config, data["triangles"], terms, seed, scale))
+    _save_scan(data, path)
+
+
+def _needs_simulated(path: Path, terms_json: str) -> bool:
+    """Whether a finished scan file lacks the simulated baseline of ``terms_json``."""
+    with np.load(path, allow_pickle=False) as z:
+        return "simulated_terms" not in z.files or str(z["simulated_terms"]) != terms_json
+
+
+def _canonical_terms(terms) -> list[dict] | None:
+    """Terms (dicts or Term objects) as dicts with every parameter, or None."""
+    if not terms:
+        return None
+    from vpp.simulation.terms import make_term
+
+    return [(make_term(t, "--terms") if isinstance(t, dict) else t).to_dict() for t in terms]
 
 
 def _save_scan(data: dict, path: str | Path) -> None:
@@ -240,13 +301,18 @@ def _part_folder(out: Path, part: Part) -> Path:
 
 def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | None = None, n_poses: int = 24,
                   exposures_us=EXPOSURES_US, seed: int = 0, scale: float = 0.5, edge_length: float = 1.0,
-                  workers: int = 1, one_setup: bool = False,
+                  workers: int = 1, one_setup: bool = False, terms=None,
                   progress: Callable[[str], None] | None = None) -> list[str]:
     """Make (or complete) a dataset; returns the scan files. See the module docstring.
 
     ``one_setup``: one reality-twin setup per part (materials, tool marks, fixtures, room and
     optics shared by all its scans, as when one physical part is scanned; pose error, LED drift
-    and noise still per scan). Default: every scan draws its own setup (DESIGN.md)."""
+    and noise still per scan). Default: every scan draws its own setup (DESIGN.md).
+    ``terms`` (dicts or terms): each scan also carries what the simulation with them decodes
+    (:func:`simulated_arrays`); given to a dataset made without, it is added to the finished
+    scans; a dataset keeps one set of terms (a re-run without ``terms`` keeps its own)."""
+    from vpp.errors import VppError
+
     scanner = scanner or Scanner.preset()
     out = Path(out)
     say = progress or (lambda m: None)
@@ -256,19 +322,25 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
                 "scale": scale, "edge_length": edge_length, "scanner": scanner.to_dict()}
     if one_setup:  # absent otherwise, so that folders made before the option still resume
         settings["one_setup"] = True
+    terms = _canonical_terms(terms)
     out.mkdir(parents=True, exist_ok=True)
     stamp = out / "dataset.json"
     if stamp.exists():
         old = json.loads(stamp.read_text())
+        old_terms = old.pop("simulated_terms", None)
         if old != json.loads(json.dumps(settings)):
             new = json.loads(json.dumps(settings))
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-            from vpp.errors import VppError
-
             raise VppError(f"{stamp}: this dataset was made with other settings ({', '.join(diff)}); "
                            "use another --out or the same settings")
-    else:
-        stamp.write_text(json.dumps(settings, indent=1) + "\n")
+        if old_terms is not None and terms is not None and old_terms != json.loads(json.dumps(terms)):
+            raise VppError(f"{stamp}: this dataset's simulated baseline has other terms ({json.dumps(old_terms)}); "
+                           "use another --out, or the same --terms")
+        terms = terms or old_terms
+    if terms:
+        settings["simulated_terms"] = terms
+    stamp.write_text(json.dumps(settings, indent=1) + "\n")
+    terms_json = json.dumps(terms, sort_keys=True) if terms else None
     tasks = []
     for path in parts:
         part = _part(str(path), edge_length)
@@ -278,14 +350,18 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
         for k, T in enumerate(acquisition_poses(part, scanner, n_poses)):
             for e, exp in enumerate(exposures_us):
                 target = folder / f"scan_{k:03d}_{e}.npz"
-                if _finished(target, say):
+                made = _finished(target, say)
+                if made and not (terms and _needs_simulated(target, terms_json)):
                     continue
                 tasks.append(ScanTask(str(path), name, edge_length, k, e, T, float(exp),
-                                      scan_seed(seed, name, k, e), scale, str(target), scanner.to_dict(), setup))
+                                      scan_seed(seed, name, k, e), scale, str(target), scanner.to_dict(), setup,
+                                      tuple(terms) if terms else None, add_only=made))
     for stale in out.glob("*/*.partial.npz"):
         stale.unlink()
-    done = sorted(str(p) for p in out.glob("*/scan_*.npz"))
-    say(f"{len(done)} scans already done, {len(tasks)} to make with {workers} worker(s)")
+    adding = {t.path for t in tasks if t.add_only}
+    done = sorted(str(p) for p in out.glob("*/scan_*.npz") if str(p) not in adding)
+    say(f"{len(done)} scans already done, {len(tasks) - len(adding)} to make"
+        + (f", {len(adding)} to add the simulated baseline to" if adding else "") + f" with {workers} worker(s)")
     start = time.perf_counter()
     if workers <= 1:
         for i, t in enumerate(tasks, 1):

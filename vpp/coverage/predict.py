@@ -52,7 +52,8 @@ def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int
     the same probabilities as one pass per exposure, up to float rounding. ``visible``: the
     configuration's theoretically visible triangles when the caller has them already.
 
-    A checkpoint of feature group 6 also reads what the nominal virtual scanner decodes at each
+    A checkpoint of feature group 6 also reads what the nominal virtual scanner (with the
+    checkpoint's ``decode_terms``, when it was trained on a simulated decoding) decodes at each
     exposure (:func:`nominal_decoded`): one more simulation of the pose, all exposures from one
     rendering."""
     from vpp.coverage.features import feature_blocks
@@ -60,21 +61,27 @@ def predict_exposures(part, scanner, config, exposures_us, checkpoint, seed: int
     tri, geo, lights = feature_blocks(part, scanner, config, exposures_us, seed=seed, mask=visible)
     nominal = None
     if checkpoint.meta.get("group", 5) == 6 and len(tri):
-        nominal = nominal_decoded(part, scanner, config, exposures_us, tri, seed, checkpoint.meta.get("nominal_scale"))
+        nominal = nominal_decoded(part, scanner, config, exposures_us, tri, seed, checkpoint.meta.get("nominal_scale"),
+                                  checkpoint.meta.get("decode_terms"))
     return predict_blocks(tri, geo, lights, checkpoint, part.n_triangles, nominal)
 
 
-def nominal_decoded(part, scanner, config, exposures_us, triangles, seed: int = 0, scale: float | None = None):
+def nominal_decoded(part, scanner, config, exposures_us, triangles, seed: int = 0, scale: float | None = None,
+                    terms=None):
     """(E, N) float: 1 where the nominal virtual scanner (nominal materials, no physics term, the
     sensor on, images at ``scale``) decodes and triangulates a point on triangle ``triangles[n]``
-    at exposure ``exposures_us[e]``, as ``vpp dataset`` records it for the baseline and group 6."""
+    at exposure ``exposures_us[e]``, as ``vpp dataset`` records it for the baseline and group 6;
+    with ``terms`` (dicts, a checkpoint's ``decode_terms``) those physics terms switched on, as
+    ``vpp dataset --terms`` records its ``simulated``."""
     from vpp.coverage.label import covered_triangles_sets
     from vpp.coverage.train import NOMINAL_SCALE
+    from vpp.simulation.terms import make_term
     from vpp.simulation.virtual import VirtualScanner
 
     mask = np.zeros(part.n_triangles, bool)
     mask[triangles] = True
-    scans = VirtualScanner(scanner, seed=seed, scale=scale or NOMINAL_SCALE).scan_exposures(
+    built = [make_term(t, "<checkpoint decode_terms>") for t in terms or ()]
+    scans = VirtualScanner(scanner, built, seed=seed, scale=scale or NOMINAL_SCALE).scan_exposures(
         part, config, list(exposures_us))
     sets = covered_triangles_sets(part, [config.to_part(s.points) for s in scans], mask=mask)
     return np.stack([np.asarray(c, bool)[triangles] for c in sets]).astype(np.float64)

@@ -30,7 +30,9 @@ BETA = 1 / np.sqrt(2)
 #: 6 (ours, beyond the paper): the 54 and a 55th, the share of the voxel's triangles that the
 #: nominal virtual scanner itself decodes and triangulates (the dataset's ``nominal``, 0 or 1 per
 #: triangle). The network then learns where reality departs from the nominal simulation instead of
-#: rediscovering the simulation from its raw fringe intensities.
+#: rediscovering the simulation from its raw fringe intensities. With ``decode="simulated"`` the
+#: 55th is what the simulation with the dataset's physics terms decodes (its ``simulated``, e.g.
+#: with inter-reflection; ``vpp dataset --terms``), and prediction simulates with those terms.
 GROUPS = {1: slice(0, 6), 2: slice(0, 21), 3: slice(0, 47), 4: slice(0, 50), 5: slice(0, 54), 6: slice(0, 55)}
 #: The nominal simulation's image scale for group 6 when a checkpoint does not say (the datasets'
 #: ``vpp dataset --scale`` of every shipped recipe).
@@ -72,25 +74,68 @@ class Sample:
     name: str
 
 
-def load_samples(files, voxel_size: float) -> list[Sample]:
+#: The two decodings group 6 can read: the nominal simulation's, or the one with the dataset's terms.
+DECODES = ("nominal", "simulated")
+
+
+def decode_of(meta: dict) -> str:
+    """Which decoding a checkpoint's group 6 reads (its ``decode_terms`` say "simulated")."""
+    return "simulated" if meta.get("decode_terms") else "nominal"
+
+
+def scan_terms(files) -> list | None:
+    """The physics terms of the scans' ``simulated`` decoding (``vpp dataset --terms``), one set
+    for all of them. Raises VppError naming a scan that lacks it or has other terms."""
+    from vpp.errors import VppError
+
+    terms, first = None, None
+    for f in files:
+        with np.load(f, allow_pickle=False) as z:
+            if "simulated_terms" not in z.files:
+                raise VppError(f"{f}: this scan has no simulated decoding (make its dataset with vpp dataset --terms F, "
+                               "which adds it to finished scans)")
+            here = str(z["simulated_terms"])
+        if terms is None:
+            terms, first = here, f
+        elif here != terms:
+            raise VppError(f"{f}: its simulated decoding has other physics terms than {first}'s ({here} against "
+                           f"{terms}); give scans of one set of terms")
+    return None if terms is None else json.loads(terms)
+
+
+def load_samples(files, voxel_size: float, decode: str = "nominal") -> list[Sample]:
+    """The scans as sparse samples; the 55th column (group 6) is the ``decode`` decoding
+    (:data:`DECODES`). A scan that carries the simulated decoding also has it as a baseline."""
     from vpp.coverage.dataset import load_scan
     from vpp.coverage.voxels import voxelize
+    from vpp.errors import VppError
 
+    if decode not in DECODES:
+        raise ValueError(f"decode must be one of {DECODES}, got {decode!r}")
     out = []
     for f in files:
         d = load_scan(f)
+        if decode == "simulated" and "simulated" not in d:
+            raise VppError(f"{f}: this scan has no simulated decoding (make its dataset with vpp dataset --terms F, "
+                           "which adds it to finished scans)")
         if len(d["triangles"]) == 0:
             continue
         feats = d["features"].astype(np.float64)
-        # the 54 features and the nominal simulation's own decoding (group 6's 55th input)
-        full = np.concatenate([feats, d["nominal"].astype(np.float64)[:, None]], axis=1)
+        # the 54 features and a simulation's own decoding (group 6's 55th input)
+        full = np.concatenate([feats, d[decode].astype(np.float64)[:, None]], axis=1)
         v = voxelize(feats[:, :3], full, d["labels"], voxel_size)
         n = len(d["labels"])
+        baselines = {"fov": np.ones(n, bool), "hpr": d["hpr"].astype(bool),
+                     "nominal simulation": d["nominal"].astype(bool)}
+        if "simulated" in d:
+            baselines[SIMULATED] = d["simulated"].astype(bool)
         out.append(Sample(v.coords, v.features, v.labels, v.tri_to_voxel, d["labels"].astype(bool),
-                          {"fov": np.ones(n, bool), "hpr": d["hpr"].astype(bool),
-                           "nominal simulation": d["nominal"].astype(bool)},
-                          feats, str(f)))
+                          baselines, feats, str(f)))
     return out
+
+
+#: The evaluation's name for the simulation with the dataset's terms.
+SIMULATED = "simulated with terms"
 
 
 def _batch(samples, normalizer, group, device="cpu"):
@@ -362,7 +407,7 @@ def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = Fals
         if not cal or not cal.get("p"):
             raise ValueError(f"{model_path}: no probability map to keep")
     else:
-        samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28))
+        samples = load_samples(sorted(map(str, scan_files)), ck.meta.get("voxel_size", 0.28), decode_of(ck.meta))
         if not samples:
             raise ValueError("no scan with a visible triangle to calibrate on")
         say(f"{len(samples)} scans: the network's probabilities")
@@ -374,7 +419,7 @@ def calibrate_checkpoint(model_path, scan_files, out_path, keep_map: bool = Fals
         spread["scans"] = len(samples)
         say(f"setup spread ρ = {spread['rho']:.2f} from {spread['faces']} faces of {len(samples)} scans")
     if one_setup_files:
-        one = load_samples(sorted(map(str, one_setup_files)), ck.meta.get("voxel_size", 0.28))
+        one = load_samples(sorted(map(str, one_setup_files)), ck.meta.get("voxel_size", 0.28), decode_of(ck.meta))
         p1 = probability_samples(ck.model, ck.normalizer, one, ck.meta.get("group", 5))
         pairs = face_pairs(p1, one, cal)
         if not keep_spread:
@@ -407,13 +452,17 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
           depth: int = 4, voxel_size: float = 0.28, group: int = 5, epochs: int = 30, lr: float = 1e-4,
           batch: int = 8, patience: int = 5, seed: int = 0, val_fraction: float = 0.2, threads: int | None = None,
           balanced: bool = True, calibrate: bool = False, centre_points: bool = False,
-          nominal_scale: float = NOMINAL_SCALE, progress: Callable[[str], None] | None = None) -> dict:
+          nominal_scale: float = NOMINAL_SCALE, decode: str = "nominal",
+          progress: Callable[[str], None] | None = None) -> dict:
     """Train a model; write the best checkpoint to ``out_path`` with its probability calibration
     on the validation scans (and, with ``calibrate``, its decision threshold); returns the history.
     ``centre_points``: barycentres relative to each scan's mean position
     (:class:`vpp.coverage.voxels.Normalizer`), not in the part's own frame. ``nominal_scale``
     (group 6): the image scale at which the training scans' nominal simulation ran (their
-    ``vpp dataset --scale``); prediction runs the nominal simulation at it."""
+    ``vpp dataset --scale``); prediction runs the nominal simulation at it. ``decode`` (group
+    6): the decoding it reads, "nominal" or "simulated" (the scans' ``simulated``, made with
+    physics terms by ``vpp dataset --terms``; the checkpoint keeps the terms and prediction
+    simulates with them)."""
     import torch
 
     from vpp.coverage.net import build_model, save_checkpoint
@@ -423,6 +472,10 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         raise ValueError(f"feature group must be one of {sorted(GROUPS)}, got {group}")
     if not nominal_scale > 0:
         raise ValueError(f"nominal_scale must be > 0, got {nominal_scale}")
+    if decode not in DECODES:
+        raise ValueError(f"decode must be one of {DECODES}, got {decode!r}")
+    if decode != "nominal" and group != 6:
+        raise ValueError(f"decode={decode!r} is what feature group 6 reads; group {group} reads no decoding")
     say = progress or (lambda m_: None)
     # Sparse gather/scatter with several threads on a small, loaded machine was measured 10–100×
     # slower than one thread: leave one core to the rest of the machine.
@@ -446,8 +499,9 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         if both:
             files = [f for f in files if str(Path(f).resolve()) not in held]
             say(f"{len(both)} of the validation scans are also in the training datasets: left out of training")
-    tr = load_samples(files, voxel_size)
-    va = load_samples(sorted(map(str, val_files)), voxel_size)
+    decode_terms = scan_terms(files + sorted(map(str, val_files))) if decode == "simulated" else None
+    tr = load_samples(files, voxel_size, decode)
+    va = load_samples(sorted(map(str, val_files)), voxel_size, decode)
     if not tr or not va:
         from vpp.errors import VppError
 
@@ -498,6 +552,7 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
             save_checkpoint(out_path, model, normalizer, dict(model.config),
                             {"voxel_size": float(voxel_size), "group": int(group), "epoch": int(epoch), "val_fbeta": float(best),
                              **({"nominal_scale": float(nominal_scale)} if group == 6 else {}),
+                             **({"decode_terms": decode_terms} if decode_terms else {}),
                              "train_files": len(tr), "seed": seed, "lr": lr, "batch": batch})
         elif epoch - best_epoch >= patience:
             say(f"early stop: no better validation Fβ for {patience} epochs (best {best:.3f} at {best_epoch})")
@@ -541,8 +596,17 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
     say = progress or (lambda m_: None)
     ck = load_checkpoint(model_path) if model_path else None
     vs = ck.meta.get("voxel_size", 0.28) if ck else 0.28
-    samples = load_samples(sorted(map(str, test_files)), vs)
+    samples = load_samples(sorted(map(str, test_files)), vs, decode_of(ck.meta) if ck else "nominal")
     rows: dict[str, list] = {"fov": [], "hpr": [], "nominal simulation": []}
+    sim_terms = None
+    if samples and all(SIMULATED in s.baselines for s in samples):
+        from vpp.errors import VppError
+
+        try:
+            sim_terms = scan_terms([s.name for s in samples])
+            rows[SIMULATED] = []
+        except VppError as exc:   # scans simulated with other terms: no one baseline
+            say(f"no simulated-with-terms baseline: {exc}")
     for s in samples:
         for name in rows:
             rows[name].append(_scored(s.baselines[name], s.labels))
@@ -571,7 +635,7 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
             rows["gradient boosting"] = [_scored(clf.predict(s.raw).astype(bool), s.labels) for s in samples]
     per = [{"scan": s.name, **{name: r[k] for name, r in rows.items()}} for k, s in enumerate(samples)]
     return ({name: mean_metrics(r) for name, r in rows.items()} | {"configurations": len(samples)}
-            | {"per_configuration": per})
+            | ({"simulated_terms": sim_terms} if sim_terms else {}) | {"per_configuration": per})
 
 
 def _scored(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
@@ -581,10 +645,10 @@ def _scored(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
 
 
 def format_table(report: dict) -> str:
-    lines = [f"{'method':22}{'recall':>9}{'precision':>11}{'accuracy':>10}{'Fβ':>8}{'|Δcov|':>9}"]
+    lines = [f"{'method':24}{'recall':>9}{'precision':>11}{'accuracy':>10}{'Fβ':>8}{'|Δcov|':>9}"]
     for name, m in report.items():
         if isinstance(m, dict) and m:
-            lines.append(f"{name:22}{m['recall']:>9.3f}{m['precision']:>11.3f}{m['accuracy']:>10.3f}{m['fbeta']:>8.3f}"
+            lines.append(f"{name:24}{m['recall']:>9.3f}{m['precision']:>11.3f}{m['accuracy']:>10.3f}{m['fbeta']:>8.3f}"
                          + (f"{m['coverage_error']:>9.3f}" if "coverage_error" in m else ""))
     net = report.get("3DSCP-Net") or {}
     if "expected_coverage_error" in net:
