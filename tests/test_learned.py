@@ -476,7 +476,7 @@ def test_simulated_decoding_with_terms_is_added_to_a_dataset_and_read_by_group_6
     said: list[str] = []
     added = build_dataset([EXAMPLES / "stair" / "part.step"], ds, small_scanner(), terms=terms, progress=said.append, **kw)
     assert [Path(f).name for f in added] == [Path(f).name for f in files]
-    assert any(f"{len(files)} to add the simulated baseline to" in s for s in said)
+    assert any(f"({len(files)} of them to add the simulated baseline to), 0 to make" in s for s in said)
     assert json.loads((ds / "dataset.json").read_text())["simulated_terms"][0]["samples"] == 2
     part = load_part(Path(files[0]).parent / "mesh.ply")
     differs = 0

@@ -360,8 +360,9 @@ def build_dataset(parts: list[str | Path], out: str | Path, scanner: Scanner | N
         stale.unlink()
     adding = {t.path for t in tasks if t.add_only}
     done = sorted(str(p) for p in out.glob("*/scan_*.npz") if str(p) not in adding)
-    say(f"{len(done)} scans already done, {len(tasks) - len(adding)} to make"
-        + (f", {len(adding)} to add the simulated baseline to" if adding else "") + f" with {workers} worker(s)")
+    say(f"{len(done) + len(adding)} scans already done"
+        + (f" ({len(adding)} of them to add the simulated baseline to)" if adding else "")
+        + f", {len(tasks) - len(adding)} to make with {workers} worker(s)")
     start = time.perf_counter()
     if workers <= 1:
         for i, t in enumerate(tasks, 1):
