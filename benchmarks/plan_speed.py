@@ -38,6 +38,9 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["fov", "simulated"])
     ap.add_argument("--workers", type=int, nargs="+", default=[1],
                     help="worker processes (several: each model planned with each, in this run)")
+    ap.add_argument("--model", nargs="+", default=[None], metavar="CHECKPOINT",
+                    help="learned: the model(s) to plan with, each in this run (default the shipped one)")
+    ap.add_argument("--learned-objective", default="threshold", choices=("threshold", "expected"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/plan_speed.json"))
     args = ap.parse_args()
     ex = ROOT / "vpp/data/examples" / args.part
@@ -46,16 +49,18 @@ def main() -> None:
     t_load = time.perf_counter() - t0
     roi = load_roi(ex / "roi.json", part)
     scanner = Scanner.preset()
-    predictor = None
+    predictors = {None: None}
     if "learned" in args.models:
         from vpp.coverage.predict import load_predictor
 
-        predictor = load_predictor()
+        predictors = {m: load_predictor(m) for m in args.model}
     results = {"part": args.part, "triangles": int(part.n_triangles), "roi_triangles": int(roi.mask(part).sum()),
                "load_seconds": t_load, "models": {}}
     print(f"{args.part}: {part.n_triangles} triangles ({results['roi_triangles']} in the ROI), "
           f"meshed in {t_load:.1f} s", flush=True)
-    for model, workers in [(m, w) for m in args.models for w in args.workers]:
+    runs = [(m, w, ck) for m in args.models for w in args.workers for ck in (args.model if m == "learned" else [None])]
+    for model, workers, ck in runs:
+        predictor = predictors[ck]
         marks = []
         start = time.perf_counter()
 
@@ -64,7 +69,7 @@ def main() -> None:
             print(f"  [{marks[-1][0]:7.1f} s] {msg}", flush=True)
 
         p = plan(part, roi, scanner, coverage=model, robot=Robot(), seed=0, predictor=predictor, progress=say,
-                 workers=workers)
+                 workers=workers, **({"learned_objective": args.learned_objective} if model == "learned" else {}))
         total = time.perf_counter() - start
 
         def at(text):
@@ -76,6 +81,8 @@ def main() -> None:
                   "coverage_matrix": None if None in (t_cov, t_reach) else t_cov - t_reach,
                   "set_cover_and_rest": None if t_cov is None else total - t_cov}
         name = model if args.workers == [1] else f"{model} workers={workers}"
+        if ck is not None:
+            name += f" model={Path(ck).name}"
         results["models"][name] = {"seconds": total, "candidates": p.candidates, "poses": len(p.poses),
                                    "ok": p.ok, "solver": p.solver, "stages": stages, "workers": workers,
                                    "chosen": [q.candidate for q in p.poses]}

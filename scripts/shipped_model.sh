@@ -17,6 +17,11 @@
 # 5. The correlation of a face's latent between two exposures of one pose in one setup: a
 #    --one-setup dataset at six exposures one stop apart (500-16000 µs, seed 3, 72 scans, ~11 min
 #    with 2 workers), fitted with ρ and κ kept (vpp calibrate --keep-map --keep-spread).
+# 6. The inter-reflection-aware model, vpp/data/models/scpnet_cpu_ir.pt: the scans of steps 1 and 3
+#    given what the nominal scanner with inter-reflection decodes (vpp dataset --terms adds it to
+#    finished scans, ~4 min), 3DSCP-Net trained on the 54 features and that decoding (--group 6
+#    --decode simulated, its decision threshold chosen on the validation scans; ~7 min), and its
+#    evaluation on the test set beside the simulation with inter-reflection.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-shipped-model}
@@ -46,3 +51,12 @@ $VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
     --exposures 500 1000 2000 4000 8000 16000
 $VPP calibrate --model "$WORK/scpnet_cpu.pt" --keep-map --keep-spread --one-setup "$WORK/one7" \
     --out "$WORK/scpnet_cpu.pt"
+IR=benchmarks/parts/flange/terms_interreflection.json
+$VPP dataset $EX/pocket/part.step $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+    --out "$WORK/train" --poses 8 --scale 0.25 --edge-length 1.0 --workers 2 --seed 1 --terms $IR
+$VPP dataset $EX/stair/part.step $EX/cylinder/part.step $EX/car/part.step \
+    --out "$WORK/test" --poses 4 --scale 0.25 --edge-length 1.0 --workers 2 --seed 0 --terms $IR
+$VPP train "${train[@]}" --val "${val[@]}" --out "$WORK/scpnet_cpu_ir.pt" --m 8 --depth 4 --voxel-size 0.6 \
+    --lr 1e-3 --batch 4 --epochs 30 --patience 8 --seed 0 --centre-points --group 6 --decode simulated \
+    --calibrate-threshold
+$VPP evaluate "$WORK/test" --model "$WORK/scpnet_cpu_ir.pt" --out "$WORK/evaluate_ir.json"

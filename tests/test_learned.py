@@ -524,3 +524,39 @@ def test_simulated_decoding_with_terms_is_added_to_a_dataset_and_read_by_group_6
 
     assert main(["train", str(ds), "--out", str(tmp_path / "bad.pt"), "--decode", "simulated", "-q"]) == 2
     assert not (tmp_path / "bad.pt").exists()
+
+
+def test_shipped_models_by_name():
+    """``--model NAME`` finds a model shipped in the package; the inter-reflection-aware one reads
+    the decoding of the simulation with inter-reflection (group 6), and a name that is neither a
+    file nor a shipped model is refused with the shipped names."""
+    from vpp.coverage.predict import _load, model_file, shipped_model_names, shipped_model_path
+
+    assert {"scpnet_cpu", "scpnet_cpu_ir"} <= set(shipped_model_names())
+    assert model_file(None) == shipped_model_path() == model_file("scpnet_cpu")
+    ck = _load("scpnet_cpu_ir")
+    assert model_file("scpnet_cpu_ir.pt") == model_file("scpnet_cpu_ir") != model_file(None)
+    assert ck.meta["group"] == 6 and [t["type"] for t in ck.meta["decode_terms"]] == ["interreflection"]
+    assert ck.model.config["in_channels"] == 55 and 0.5 <= ck.meta["threshold"] <= 0.8
+    assert ck.meta["calibration"]["p"] and ck.meta["nominal_scale"] == 0.25
+    with pytest.raises(VppError, match="no_such_model: model file not found .*scpnet_cpu_ir"):
+        _load("no_such_model")
+
+
+def test_predict_with_a_shipped_model_named(tmp_path):
+    """``vpp predict --model scpnet_cpu_ir``: the named model's prediction (its simulation with
+    inter-reflection run for it), the library's to the bit."""
+    from vpp.cli import main
+    from vpp.coverage.predict import _load, predict
+    from vpp.simulation.config import ScanConfig
+    from vpp.simulation.part import load_part
+    from vpp.simulation.scanner import Scanner
+
+    out = tmp_path / "pred"
+    cfg_path = EXAMPLES / "stair" / "config.json"
+    assert main(["predict", str(EXAMPLES / "stair" / "part.step"), "--config", str(cfg_path),
+                 "--model", "scpnet_cpu_ir", "--edge-length", "4", "--out", str(out), "-q"]) == 0
+    part = load_part(EXAMPLES / "stair" / "part.step", edge_length=4.0)
+    vis, prob, cov = predict(part, Scanner.preset(), ScanConfig.load(cfg_path), _load("scpnet_cpu_ir"))
+    assert np.array_equal(np.load(out / "covered.npy"), cov) and vis.any()
+    assert np.allclose(np.load(out / "probability.npy"), prob, atol=1e-6)

@@ -119,7 +119,9 @@ def plan(part, roi, scanner=None, **options):
 
         model = options.pop("model", None)
         if model is not None:
-            inputs["model"] = file_hash(model)
+            from vpp.coverage.predict import model_file
+
+            inputs["model"] = file_hash(model_file(model))
         options["predictor"] = load_predictor(model)
     # the keys `vpp plan` writes, null where not given
     options["inputs"] = {**dict.fromkeys(("part", "roi", "scanner", "model", "terms")), **inputs,

@@ -317,8 +317,10 @@ def cmd_plan(args) -> int:
         from vpp.coverage.predict import load_predictor
 
         predictor = load_predictor(args.model)
+    from vpp.coverage.predict import model_file
+
     inputs = {"part": file_hash(args.part), "roi": file_hash(args.roi), "scanner": file_hash(args.scanner),
-              "model": file_hash(args.model) if args.coverage == "learned" else None}
+              "model": file_hash(model_file(args.model)) if args.coverage == "learned" and args.model else None}
     # the candidates' exposures (generate_candidates checks them against the scanner's range)
     candidate_options = {}
     if args.exposures is not None:
@@ -513,11 +515,11 @@ def cmd_train(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from vpp.coverage.predict import shipped_model_path
+    from vpp.coverage.predict import model_file
     from vpp.coverage.train import calibrate_checkpoint
 
     say = _progress(args.quiet)
-    model = args.model or shipped_model_path()
+    model = model_file(args.model)
     if model is None:
         raise VppErrorArg("no model shipped in this installation: give one with --model")
     out = Path(args.out)
@@ -552,9 +554,9 @@ def cmd_evaluate(args) -> int:
     say = _progress(args.quiet)
     model = None
     if not args.no_model:
-        from vpp.coverage.predict import shipped_model_path
+        from vpp.coverage.predict import model_file
 
-        model = args.model or shipped_model_path()
+        model = model_file(args.model)
         if model is None:
             say("no model shipped in this installation: the baselines only")
     report = evaluate(model, _scan_files(args.datasets),
@@ -701,7 +703,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--roi", required=True, help="roi.json (GPS specifications and their faces)")
     p.add_argument("--coverage", choices=("fov", "simulated", "learned"), default="simulated",
                    help="coverage model the planner optimises (default: simulated)")
-    p.add_argument("--model", default=None, help="learned model checkpoint (default: the shipped one)")
+    p.add_argument("--model", default=None, help="learned model checkpoint, or the name of a shipped one "
+                   "(scpnet_cpu, the default; scpnet_cpu_ir, inter-reflection-aware)")
     p.add_argument("--learned-objective", choices=("threshold", "expected", "setups"), default="threshold",
                    help="with --coverage learned: count the union of the model's thresholded predictions "
                         "(default), each face's expected coverage from its calibrated probabilities "
@@ -844,7 +847,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="fit a model's probability map and setup spread on scans it was not "
                                          "trained on (for the planner's expected and setups objectives)")
     p.add_argument("datasets", nargs="*", help="dataset folders or scan files, each scan its own setup")
-    p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
+    p.add_argument("--model", default=None, help="model checkpoint, or the name of a shipped one (default scpnet_cpu; "
+                   "scpnet_cpu_ir)")
     p.add_argument("--out", required=True, help="calibrated checkpoint to write")
     p.add_argument("--keep-spread", action="store_true",
                    help="with --keep-map: keep the checkpoint's ρ and κ too, and fit only the correlation "
@@ -859,7 +863,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="Table 3/4-style report of a model and the baselines")
     p.add_argument("datasets", nargs="+", help="test dataset folders or scan files")
-    p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
+    p.add_argument("--model", default=None, help="model checkpoint, or the name of a shipped one (default scpnet_cpu; "
+                   "scpnet_cpu_ir)")
     p.add_argument("--no-model", action="store_true", help="the baselines only")
     p.add_argument("--gbt-train", nargs="+", default=None, help="training scans for the gradient-boosting baseline")
     p.add_argument("--out", default=None, help="write the report as JSON")
@@ -870,7 +875,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_part_args(p)
     _add_scanner_arg(p)
     p.add_argument("--config", required=True)
-    p.add_argument("--model", default=None, help="model checkpoint (default: the shipped one)")
+    p.add_argument("--model", default=None, help="model checkpoint, or the name of a shipped one (default scpnet_cpu; "
+                   "scpnet_cpu_ir)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_predict)

@@ -18,21 +18,40 @@ from vpp.errors import VppError
 SHIPPED_MODEL = "scpnet_cpu.pt"
 
 
-def shipped_model_path() -> Path | None:
-    ref = resources.files("vpp") / "data" / "models" / SHIPPED_MODEL
+def shipped_model_path(name: str = SHIPPED_MODEL) -> Path | None:
+    """The file of a model shipped in the package (``name``: its file name, with or without
+    ``.pt``), or None where this installation has none of that name."""
+    name = name if name.endswith(".pt") else name + ".pt"
+    ref = resources.files("vpp") / "data" / "models" / name
     path = Path(str(ref))
     return path if path.is_file() else None
+
+
+def shipped_model_names() -> list[str]:
+    """The names of the models shipped in the package (``--model NAME``)."""
+    folder = Path(str(resources.files("vpp") / "data" / "models"))
+    return sorted(p.stem for p in folder.glob("*.pt")) if folder.is_dir() else []
+
+
+def model_file(path) -> Path | None:
+    """``--model``'s file: a path, or the name of a shipped model (``scpnet_cpu_ir``) where no
+    file of that name is here; None: the default shipped model."""
+    if not path:
+        return shipped_model_path()
+    if not Path(path).is_file() and "/" not in str(path) and shipped_model_path(str(path)) is not None:
+        return shipped_model_path(str(path))
+    return Path(path)
 
 
 def _load(path):
     from vpp.coverage.net import load_checkpoint
 
-    path = path or shipped_model_path()
+    path = model_file(path)
     if path is None:
         raise VppError("no coverage model: none is shipped in this installation; train one with "
                        "`vpp train` and pass it with --model")
     if not Path(path).is_file():
-        raise VppError(f"{path}: model file not found")
+        raise VppError(f"{path}: model file not found (the shipped models: {', '.join(shipped_model_names()) or 'none'})")
     try:
         return load_checkpoint(path)
     except Exception as exc:  # a file that is not a checkpoint
@@ -251,5 +270,5 @@ def load_predictor(path=None, seed: int = 0):
 
     predictor.checkpoint = ck
     # the file it came from: a worker process of the planner loads the same model from it
-    predictor.path, predictor.seed = str(path or shipped_model_path()), int(seed)
+    predictor.path, predictor.seed = str(model_file(path)), int(seed)
     return predictor
