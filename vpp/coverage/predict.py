@@ -38,9 +38,8 @@ def model_file(path) -> Path | None:
     file of that name is here; None: the default shipped model."""
     if not path:
         return shipped_model_path()
-    if not Path(path).is_file() and "/" not in str(path) and shipped_model_path(str(path)) is not None:
-        return shipped_model_path(str(path))
-    return Path(path)
+    shipped = None if Path(path).is_file() or "/" in str(path) else shipped_model_path(str(path))
+    return shipped or Path(path)
 
 
 def _load(path):

@@ -72,6 +72,7 @@ class Sample:
     baselines: dict         # name → (N,) bool
     raw: np.ndarray         # (N, 54) per-triangle features (for per-triangle baselines)
     name: str
+    simulated_terms: str | None = None   # the terms of its simulated decoding (JSON), if it has one
 
 
 #: The two decodings group 6 can read: the nominal simulation's, or the one with the dataset's terms.
@@ -83,24 +84,26 @@ def decode_of(meta: dict) -> str:
     return "simulated" if meta.get("decode_terms") else "nominal"
 
 
-def scan_terms(files) -> list | None:
-    """The physics terms of the scans' ``simulated`` decoding (``vpp dataset --terms``), one set
+def samples_terms(samples) -> list:
+    """The physics terms of the samples' ``simulated`` decoding (``vpp dataset --terms``), one set
     for all of them. Raises VppError naming a scan that lacks it or has other terms."""
     from vpp.errors import VppError
 
-    terms, first = None, None
-    for f in files:
-        with np.load(f, allow_pickle=False) as z:
-            if "simulated_terms" not in z.files:
-                raise VppError(f"{f}: this scan has no simulated decoding (make its dataset with vpp dataset --terms F, "
-                               "which adds it to finished scans)")
-            here = str(z["simulated_terms"])
-        if terms is None:
-            terms, first = here, f
-        elif here != terms:
-            raise VppError(f"{f}: its simulated decoding has other physics terms than {first}'s ({here} against "
-                           f"{terms}); give scans of one set of terms")
-    return None if terms is None else json.loads(terms)
+    for s in samples:
+        if s.simulated_terms is None:
+            raise VppError(f"{s.name}: {NO_SIMULATED}")
+        if s.simulated_terms != samples[0].simulated_terms:
+            raise VppError(f"{s.name}: its simulated decoding has other physics terms than {samples[0].name}'s "
+                           f"({s.simulated_terms} against {samples[0].simulated_terms}); give scans of one set of terms")
+    return json.loads(samples[0].simulated_terms) if samples else []
+
+
+#: What a scan without the simulated decoding is told.
+NO_SIMULATED = ("this scan has no simulated decoding (make its dataset with vpp dataset --terms F, which adds it "
+                "to finished scans)")
+
+#: The evaluation's name for the simulation with the dataset's terms.
+SIMULATED = "simulated with terms"
 
 
 def load_samples(files, voxel_size: float, decode: str = "nominal") -> list[Sample]:
@@ -116,8 +119,7 @@ def load_samples(files, voxel_size: float, decode: str = "nominal") -> list[Samp
     for f in files:
         d = load_scan(f)
         if decode == "simulated" and "simulated" not in d:
-            raise VppError(f"{f}: this scan has no simulated decoding (make its dataset with vpp dataset --terms F, "
-                           "which adds it to finished scans)")
+            raise VppError(f"{f}: {NO_SIMULATED}")
         if len(d["triangles"]) == 0:
             continue
         feats = d["features"].astype(np.float64)
@@ -130,12 +132,9 @@ def load_samples(files, voxel_size: float, decode: str = "nominal") -> list[Samp
         if "simulated" in d:
             baselines[SIMULATED] = d["simulated"].astype(bool)
         out.append(Sample(v.coords, v.features, v.labels, v.tri_to_voxel, d["labels"].astype(bool),
-                          baselines, feats, str(f)))
+                          baselines, feats, str(f),
+                          str(d["simulated_terms"]) if "simulated_terms" in d else None))
     return out
-
-
-#: The evaluation's name for the simulation with the dataset's terms.
-SIMULATED = "simulated with terms"
 
 
 def _batch(samples, normalizer, group, device="cpu"):
@@ -499,7 +498,6 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         if both:
             files = [f for f in files if str(Path(f).resolve()) not in held]
             say(f"{len(both)} of the validation scans are also in the training datasets: left out of training")
-    decode_terms = scan_terms(files + sorted(map(str, val_files))) if decode == "simulated" else None
     tr = load_samples(files, voxel_size, decode)
     va = load_samples(sorted(map(str, val_files)), voxel_size, decode)
     if not tr or not va:
@@ -508,6 +506,7 @@ def train(train_files, out_path: str | Path, val_files=None, *, model_type: str 
         raise VppError(f"training needs scans with visible triangles for both training and validation: got "
                        f"{len(tr)} and {len(va)} (of {len(files)} + {len(val_files)} files; give more scans, "
                        "or --val DATASET)")
+    decode_terms = samples_terms(tr + va) if decode == "simulated" else None
     say(f"{len(tr)} training and {len(va)} validation scans, "
         f"{sum(len(s.coords) for s in tr)} training voxels")
     # the normaliser maps the 54 features for groups 1-5 (as every older checkpoint), 55 for group 6
@@ -603,7 +602,7 @@ def evaluate(model_path: str | Path | None, test_files, *, gbt_train_files=None,
         from vpp.errors import VppError
 
         try:
-            sim_terms = scan_terms([s.name for s in samples])
+            sim_terms = samples_terms(samples)
             rows[SIMULATED] = []
         except VppError as exc:   # scans simulated with other terms: no one baseline
             say(f"no simulated-with-terms baseline: {exc}")
